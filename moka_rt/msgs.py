@@ -1,0 +1,257 @@
+"""Every wire message of MOKA-RT, as msgspec Structs encoded as msgpack.
+
+This is the one schema file (DESIGN.md section 2). Streams carry ``stamp_ns`` (runtime clock) and
+``seq``; images travel as raw bytes plus shape and dtype. Encoders and decoders are built once
+(:func:`encode`, :func:`decoder_for`) and reused for every message.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+from typing import Any, TypeVar
+
+import msgspec
+import numpy as np
+
+T = TypeVar("T")
+
+
+class Msg(msgspec.Struct, kw_only=True, omit_defaults=True):
+    """Base of every wire message."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Arrays and camera frames
+
+
+class Array(Msg):
+    """An n-d array as raw bytes; decode with :meth:`to_numpy`."""
+
+    data: bytes
+    shape: list[int]
+    dtype: str
+
+    @classmethod
+    def from_numpy(cls, array: np.ndarray) -> Array:
+        array = np.ascontiguousarray(array)
+        return cls(data=array.tobytes(), shape=list(array.shape), dtype=array.dtype.str)
+
+    def to_numpy(self) -> np.ndarray:
+        return np.frombuffer(self.data, dtype=np.dtype(self.dtype)).reshape(self.shape)
+
+
+class CameraFrame(Msg):
+    """One RGB-D frame. Camera convention: OpenCV (x right, y down, z forward);
+    ``extrinsics`` is the 4x4 camera-to-world pose, ``intrinsics`` the 3x3 K, depth in metres."""
+
+    camera: str
+    stamp_ns: int
+    seq: int
+    rgb: Array
+    depth: Array
+    intrinsics: list[list[float]]
+    extrinsics: list[list[float]]
+
+
+# ---------------------------------------------------------------------------------------------
+# Robot state and command
+
+
+class RobotState(Msg):
+    """Proprioception of the arm, published by the sim (or a robot driver)."""
+
+    stamp_ns: int
+    seq: int
+    joint_positions: list[float]
+    joint_velocities: list[float]
+    ee_position: list[float]
+    """Fingertip centre, world frame, metres."""
+    ee_quaternion: list[float]
+    """Gripper orientation, world frame, (w, x, y, z)."""
+    gripper_width: float
+    holding: bool = False
+    """True while the command watchdog holds the arm still."""
+
+
+class RobotCommand(Msg):
+    """End-effector command, latest-wins. Exactly one of ``pose`` / ``twist`` mode.
+
+    ``mode == "pose"``: go to ``position`` / ``quaternion`` (w, x, y, z) of the fingertip centre.
+    ``mode == "twist"``: move with ``linear`` (m/s) and ``angular`` (rad/s) in the world frame.
+    ``gripper`` is the commanded opening in metres. The robot side holds still when the newest
+    command is older than its watchdog timeout.
+    """
+
+    stamp_ns: int
+    seq: int
+    mode: str = "pose"
+    position: list[float] = []
+    quaternion: list[float] = []
+    linear: list[float] = []
+    angular: list[float] = []
+    gripper: float = 0.08
+
+
+# ---------------------------------------------------------------------------------------------
+# Marks drawn on the image, plans and motion replies
+
+
+class Mark(Msg):
+    """A labelled candidate keypoint drawn on the image (``P1`` red on the grasped object,
+    ``Q1`` blue on the unattached object)."""
+
+    label: str
+    x: int
+    y: int
+    object: str
+
+
+class Tile(Msg):
+    """A waypoint-grid tile: chess-style ``name`` (columns a.. left to right, rows 1.. bottom to
+    top) and its pixel box, ``x1``/``y1`` exclusive."""
+
+    name: str
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+
+
+class MarkSet(Msg):
+    """What was drawn on an annotated image: the metadata that travels with it."""
+
+    width: int
+    height: int
+    marks: list[Mark]
+    grid_rows: int
+    grid_cols: int
+    tiles: list[Tile]
+
+
+class PlannedSubtask(Msg):
+    """One entry of the high-level plan."""
+
+    instruction: str
+    object_grasped: str = ""
+    object_unattached: str = ""
+    motion_direction: str = ""
+
+
+class MotionReply(Msg):
+    """A validated low-level reply: labels refer to :class:`Mark` labels, tiles to
+    :class:`Tile` names; "" where a field does not apply."""
+
+    grasp_keypoint: str = ""
+    function_keypoint: str = ""
+    target_keypoint: str = ""
+    pre_contact_tile: str = ""
+    post_contact_tile: str = ""
+    pre_contact_height: str = "same"
+    post_contact_height: str = "same"
+    target_angle: str = "forward"
+
+
+# ---------------------------------------------------------------------------------------------
+# Runtime: clock, events, metrics, calls, goals, actor info
+
+
+class ClockTick(Msg):
+    """Runtime time published on ``<ns>/clock`` by the time source (the sim in lockstep)."""
+
+    stamp_ns: int
+    seq: int
+    period_ns: int = 0
+
+
+class Event(Msg):
+    """A structured log event or episode progress on ``<ns>/events/<actor>``."""
+
+    stamp_ns: int
+    actor: str
+    level: str
+    kind: str
+    message: str
+    data: dict[str, Any] = {}
+
+
+class Metrics(Msg):
+    """Periodic figures of one actor on ``<ns>/metrics/<actor>``."""
+
+    stamp_ns: int
+    actor: str
+    values: dict[str, float]
+
+
+class RpcError(Msg):
+    """The body of an error reply: the exception's type name and message."""
+
+    type: str
+    message: str
+
+
+class GoalRequest(Msg):
+    """Starts a long action; ``payload`` is the method's own request, encoded."""
+
+    goal_id: str
+    payload: bytes
+
+
+class GoalAccepted(Msg):
+    goal_id: str
+
+
+class GoalCancel(Msg):
+    goal_id: str
+
+
+class GoalUpdate(Msg):
+    """Progress or the end of a goal on ``<ns>/goal/<actor>/<goal_id>``.
+
+    ``status`` is ``progress`` while running, then one of ``succeeded`` (payload = result),
+    ``failed`` (message = reason), ``cancelled``."""
+
+    goal_id: str
+    seq: int
+    status: str
+    payload: bytes = b""
+    message: str = ""
+
+
+class ActorInfo(Msg):
+    """What ``<ns>/rpc/<actor>/_info`` answers: used by ``moka-rt ls``."""
+
+    name: str
+    group: str
+    host: str
+    pid: int
+    cls: str
+    started_ns: int
+    methods: list[str] = []
+
+
+class Empty(Msg):
+    """A request or reply with no content."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Encoding
+
+
+_encoder = msgspec.msgpack.Encoder()
+
+
+def encode(message: Any) -> bytes:
+    """Encode a message as msgpack bytes with the shared encoder."""
+    return _encoder.encode(message)
+
+
+@cache
+def decoder_for(message_type: type[T]) -> msgspec.msgpack.Decoder[T]:
+    """The one decoder for ``message_type``, created on first use and reused after."""
+    return msgspec.msgpack.Decoder(message_type)
+
+
+def decode(data: bytes | memoryview, message_type: type[T]) -> T:
+    """Decode msgpack bytes as ``message_type``; raises ``msgspec.DecodeError`` or
+    ``msgspec.ValidationError`` on bad input."""
+    return decoder_for(message_type).decode(data)
