@@ -74,7 +74,7 @@ class RobotState(Msg):
 
 
 class RobotCommand(Msg):
-    """End-effector command, latest-wins. Exactly one of ``pose`` / ``twist`` mode.
+    """End-effector command, latest-wins: ``mode`` is ``pose``, ``twist`` or ``joints``.
 
     ``mode == "pose"``: go to ``position`` / ``quaternion`` (w, x, y, z) of the fingertip centre.
     ``mode == "twist"``: move with ``linear`` (m/s) and ``angular`` (rad/s) in the world frame.
@@ -89,7 +89,94 @@ class RobotCommand(Msg):
     quaternion: list[float] = []
     linear: list[float] = []
     angular: list[float] = []
+    joints: list[float] = []
+    """``mode == "joints"``: joint position targets (the neutral pose, for instance)."""
     gripper: float = 0.08
+
+
+# ---------------------------------------------------------------------------------------------
+# The simulator's requests (``<ns>/rpc/sim/...``)
+
+
+class CaptureRequest(Msg):
+    camera: str = "top"
+    publish: bool = True
+    """Also publish the frame on ``<ns>/camera/<camera>/rgbd``."""
+
+
+class SegmentRequest(Msg):
+    names: list[str]
+    camera: str = "top"
+
+
+class ObjectMask(Msg):
+    """A boolean mask (``mask``: uint8 0/1 H x W) of one named object, and its pixel box
+    (``x0, y0, x1, y1``, ends exclusive)."""
+
+    name: str
+    mask: Array
+    box: list[int]
+    score: float = 1.0
+
+
+class SegmentReply(Msg):
+    masks: list[ObjectMask]
+
+
+class ResetRequest(Msg):
+    task: str = ""
+    """"" keeps the current task."""
+    seed: int = -1
+    """-1 keeps the current seed."""
+
+
+class TaskInfo(Msg):
+    task: str
+    seed: int
+    instruction: str
+    subtasks: list[PlannedSubtask]
+    objects: list[str]
+    aliases: dict[str, list[str]] = {}
+
+
+class ObjectState(Msg):
+    name: str
+    position: list[float]
+    quaternion: list[float]
+
+
+class Truth(Msg):
+    """Privileged simulator state: object poses and named part positions."""
+
+    stamp_ns: int
+    task: str
+    seed: int
+    objects: list[ObjectState]
+    parts: dict[str, list[float]]
+
+
+class SubtaskIndex(Msg):
+    index: int
+
+
+class CheckReply(Msg):
+    index: int
+    success: bool
+
+
+class GroundTruth(Msg):
+    """The affordance a perfect reply would give for a subtask (world metres); [] = none."""
+
+    index: int
+    grasp: list[float] = []
+    function: list[float] = []
+    target: list[float] = []
+    pre_contact: list[float] = []
+    post_contact: list[float] = []
+    target_angle: str = "forward"
+    grasp_yaw: float | None = None
+    release: bool = True
+    parts: dict[str, str] = {}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -149,6 +236,62 @@ class MotionReply(Msg):
     pre_contact_height: str = "same"
     post_contact_height: str = "same"
     target_angle: str = "forward"
+
+
+# ---------------------------------------------------------------------------------------------
+# Perception (``<ns>/rpc/perception/marks``)
+
+
+class MarksRequest(Msg):
+    """Mark a subtask's objects on a fresh frame of ``camera``."""
+
+    object_grasped: str = ""
+    object_unattached: str = ""
+    camera: str = "top"
+
+
+class MarksReply(Msg):
+    """The annotated image (PNG), what was drawn, each object's mask, and the frame used."""
+
+    annotated_png: bytes
+    markset: MarkSet
+    masks: list[ObjectMask]
+    frame: CameraFrame
+
+
+# ---------------------------------------------------------------------------------------------
+# Grasping (``<ns>/rpc/grasping/propose``)
+
+
+class GraspRequest(Msg):
+    """Sample grasps of the object in ``box`` of a depth image, and pick the one nearest
+    ``keypoint`` (world, [] = no selection) within ``max_distance`` metres."""
+
+    depth: Array
+    intrinsics: list[list[float]]
+    extrinsics: list[list[float]]
+    box: list[int]
+    mask: Array | None = None
+    keypoint: list[float] = []
+    max_distance: float = 0.05
+    seed: int = 0
+
+
+class GraspCandidate(Msg):
+    """A top-down grasp: fingertip centre (world), yaw about z, width between the contacts."""
+
+    position: list[float]
+    yaw: float
+    width: float
+    score: float
+
+
+class GraspReply(Msg):
+    grasps: list[GraspCandidate]
+    """Best first."""
+    selected: int = -1
+    """Index of the grasp nearest the keypoint, -1 when none is within ``max_distance``."""
+    selection_error: str = ""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -237,7 +380,16 @@ class Empty(Msg):
 # Encoding
 
 
-_encoder = msgspec.msgpack.Encoder()
+def _encode_extra(value: Any) -> Any:
+    """numpy scalars and arrays in list fields encode as plain numbers and lists."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise NotImplementedError(f"cannot encode {type(value).__name__} in a message")
+
+
+_encoder = msgspec.msgpack.Encoder(enc_hook=_encode_extra)
 
 
 def encode(message: Any) -> bytes:

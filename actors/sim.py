@@ -1,0 +1,231 @@
+"""The ``sim`` actor: the MuJoCo world (robot, cameras, task) behind the robot and camera keys.
+
+Publishes ``robot/state`` at ``state_hz``, tracks ``robot/command`` (latest wins; a command older
+than the watchdog timeout holds the arm still), and serves ``capture``, ``segment``, ``truth``,
+``reset``, ``task``, ``check`` and ``ground_truth``. In ``lockstep`` it is the runtime's time
+source. Every world call runs on one worker thread (MuJoCo's GL context belongs to the thread
+that made it), never on the event loop.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+from collections.abc import Callable
+from typing import TypeVar
+
+import msgspec
+
+from moka_rt import msgs
+from moka_rt.runtime import Actor, LockstepClock, LockstepDriver
+
+T = TypeVar("T")
+NS = 1_000_000_000
+
+
+class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    task: str = "drawer_closing"
+    seed: int = 0
+    state_hz: float = 50.0
+    """Rate of ``robot/state`` (and of physics chunks between commands)."""
+    ik_hz: float = 250.0
+    watchdog_s: float = 0.5
+    """A command older than this makes the arm hold still."""
+    control_period_ms: int = 200
+    """Lockstep: runtime time advances in steps of this (the controller's period)."""
+    barrier_timeout_s: float = 2.0
+    """Lockstep: advance anyway when no command for the period came within this (wall) time."""
+    width: int = 640
+    height: int = 480
+
+
+class SimActor(Actor[SimConfig]):
+    Config = SimConfig
+
+    async def setup(self) -> None:
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="sim-world")
+        from moka_rt.sim.world import SimWorld
+
+        cfg = self.config
+        self.world = await self._in_world(
+            lambda: SimWorld(
+                cfg.task,
+                cfg.seed,
+                ik_hz=cfg.ik_hz,
+                watchdog_s=cfg.watchdog_s,
+                render_size=(cfg.width, cfg.height),
+            )
+        )
+        from moka_rt.sim import wire
+
+        self.wire = wire
+        self.commands = self.ctx.subscribe("robot/command", msgs.RobotCommand)
+        self._applied_seq = -1
+        self._seq = 0
+        self._frame_seq = 0
+        self._period_ns = cfg.control_period_ms * 1_000_000
+        self.ctx.serve("capture", self.capture, msgs.CaptureRequest)
+        self.ctx.serve("segment", self.segment, msgs.SegmentRequest)
+        self.ctx.serve("truth", self.truth, msgs.Empty)
+        self.ctx.serve("reset", self.reset, msgs.ResetRequest)
+        self.ctx.serve("task", self.task_info, msgs.Empty)
+        self.ctx.serve("check", self.check, msgs.SubtaskIndex)
+        self.ctx.serve("ground_truth", self.ground_truth, msgs.SubtaskIndex)
+
+    async def _in_world(self, fn: Callable[[], T]) -> T:
+        return await asyncio.get_running_loop().run_in_executor(self._pool, fn)
+
+    # -- stepping ------------------------------------------------------------------------------
+
+    def _apply_command(self, now_ns: int) -> None:
+        """Give the newest command to the world (on the world thread), with its age."""
+        cmd = self.commands.latest()
+        if cmd is None or (cmd.seq == self._applied_seq and cmd.stamp_ns == self._applied_stamp):
+            return
+        self._applied_seq, self._applied_stamp = cmd.seq, cmd.stamp_ns
+        stamp_s = self.world.time - max(0, now_ns - cmd.stamp_ns) / NS
+        try:
+            if cmd.mode == "pose":
+                self.world.set_pose_command(cmd.position, cmd.quaternion, cmd.gripper, stamp_s)
+            elif cmd.mode == "twist":
+                self.world.set_twist_command(cmd.linear, cmd.angular, cmd.gripper, stamp_s)
+            elif cmd.mode == "joints":
+                self.world.set_joint_command(cmd.joints, cmd.gripper, stamp_s)
+            else:
+                raise ValueError(
+                    f"unknown command mode {cmd.mode!r}; expected pose, twist or joints"
+                )
+        except (ValueError, TypeError) as exc:
+            self.ctx.count("bad_commands")
+            self.log.warning("ignored robot/command seq %d: %s", cmd.seq, exc)
+
+    async def _advance(self, start_ns: int, end_ns: int) -> None:
+        """Step the world from ``start_ns`` to ``end_ns`` in state-rate chunks."""
+        chunk_ns = int(NS / self.config.state_hz)
+        now = start_ns
+
+        def run() -> list[msgs.RobotState]:
+            nonlocal now
+            out = []
+            self._apply_command(now)
+            while now < end_ns:
+                dt = min(chunk_ns, end_ns - now)
+                self.world.step(dt / NS)
+                now += dt
+                self._seq += 1
+                out.append(self.wire.robot_state(self.world.robot_state(), now, self._seq))
+            return out
+
+        for state in await self._in_world(run):
+            self.ctx.publish("robot/state", state)
+
+    async def run(self) -> None:
+        self._applied_stamp = -1
+        if isinstance(self.ctx.clock, LockstepClock):
+            await self._run_lockstep(self.ctx.clock)
+        else:
+            await self._run_realtime()
+
+    async def _run_realtime(self) -> None:
+        clock = self.ctx.clock
+        chunk_ns = int(NS / self.config.state_hz)
+        now = clock.now_ns()
+        while True:
+            await clock.sleep_until_ns(now + chunk_ns)
+            target = clock.now_ns()
+            # Catch up after a slow render, but never more than 5 chunks at once.
+            start = max(now, target - 5 * chunk_ns)
+            if start > now:
+                self.ctx.count("physics_time_dropped_ms", (start - now) / 1e6)
+            await self._advance(start, target)
+            self.ctx.publish("clock", msgs.ClockTick(stamp_ns=target, seq=self._seq))
+            now = target
+
+    async def _run_lockstep(self, clock: LockstepClock) -> None:
+        async def barrier(t: int) -> None:
+            while True:
+                cmd = self.commands.latest()
+                if cmd is not None and cmd.stamp_ns >= t:
+                    return
+                await self.commands._inbox.wait()
+
+        def tick(t: int, seq: int) -> None:
+            clock.advance(t)
+            self.ctx.publish(
+                "clock", msgs.ClockTick(stamp_ns=t, seq=seq, period_ns=self._period_ns)
+            )
+
+        driver = LockstepDriver(
+            period_ns=self._period_ns,
+            publish_tick=tick,
+            advance=self._advance,
+            barrier=barrier,
+            barrier_timeout_s=self.config.barrier_timeout_s,
+            start_ns=clock.now_ns(),
+        )
+        self.driver = driver
+        await driver.run()
+
+    # -- requests ------------------------------------------------------------------------------
+
+    async def capture(self, req: msgs.CaptureRequest) -> msgs.CameraFrame:
+        stamp = self.ctx.clock.now_ns()
+        image = await self._in_world(lambda: self.world.render(req.camera))
+        self._frame_seq += 1
+        frame = self.wire.camera_frame(image, req.camera, stamp, self._frame_seq)
+        if req.publish:
+            self.ctx.publish(self.ctx.keys.camera(req.camera), frame)
+        return frame
+
+    async def segment(self, req: msgs.SegmentRequest) -> msgs.SegmentReply:
+        masks = await self._in_world(lambda: self.world.segment(req.camera, list(req.names)))
+        return self.wire.object_masks(masks)
+
+    async def truth(self, _req: msgs.Empty) -> msgs.Truth:
+        def read() -> msgs.Truth:
+            task = self.world.task.name if self.world.task else ""
+            return self.wire.truth(
+                self.world.truth(), task, self.world.seed, self.ctx.clock.now_ns()
+            )
+
+        return await self._in_world(read)
+
+    async def reset(self, req: msgs.ResetRequest) -> msgs.TaskInfo:
+        def do_reset() -> msgs.TaskInfo:
+            self.world.reset(req.task or None, None if req.seed < 0 else req.seed)
+            return self._task_info()
+
+        info = await self._in_world(do_reset)
+        self.ctx.event(
+            "reset", f"reset to {info.task} seed {info.seed}", task=info.task, seed=info.seed
+        )
+        return info
+
+    def _task_info(self) -> msgs.TaskInfo:
+        if self.world.task is None:
+            raise ValueError("the world has no task")
+        return self.wire.task_info(self.world.task, self.world.seed)
+
+    async def task_info(self, _req: msgs.Empty) -> msgs.TaskInfo:
+        return await self._in_world(self._task_info)
+
+    async def check(self, req: msgs.SubtaskIndex) -> msgs.CheckReply:
+        ok = await self._in_world(lambda: self.world.check(self._index(req.index)))
+        return msgs.CheckReply(index=req.index, success=bool(ok))
+
+    async def ground_truth(self, req: msgs.SubtaskIndex) -> msgs.GroundTruth:
+        gt = await self._in_world(lambda: self.world.ground_truth(self._index(req.index)))
+        return self.wire.ground_truth(req.index, gt)
+
+    def _index(self, index: int) -> int:
+        count = len(self.world.task.subtasks) if self.world.task else 0
+        if not 0 <= index < count:
+            raise IndexError(f"subtask index {index} out of range: the task has {count}")
+        return index
+
+    async def shutdown(self) -> None:
+        world = getattr(self, "world", None)
+        if world is not None:
+            # Leave the arm holding still and free the GL context on its own thread.
+            await self._in_world(world.close)
+        self._pool.shutdown(wait=False)
