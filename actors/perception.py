@@ -1,0 +1,131 @@
+"""The ``perception`` actor: ``perception/marks`` segments a subtask's objects on a fresh camera
+frame, proposes keypoints and draws the marks and the grid (CPU work in a worker thread)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import msgspec
+import numpy as np
+
+from moka_rt import msgs
+from moka_rt.perception.segmenter import Segmenter
+from moka_rt.runtime import Actor
+
+
+class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    segmenter: Literal["sim", "http"] = "sim"
+    """``sim``: the sim actor's segmentation render; ``http``: a segmentation server."""
+    segmenter_url: str = "http://127.0.0.1:8765"
+    segmenter_timeout_s: float = 30.0
+    segmenter_retries: int = 3
+    frame_source: Literal["capture", "stream"] = "capture"
+    """``capture``: ask ``camera_actor`` for a frame; ``stream``: newest frame on the camera key."""
+    camera_actor: str = "sim"
+    stream_timeout_s: float = 2.0
+    call_timeout_s: float = 10.0
+    grid_rows: int = 5
+    grid_cols: int = 5
+    num_boundary: int = 5
+    """Boundary candidates per object (plus the centre)."""
+    min_area: int = 50
+    """Smallest mask (pixels) that gets marks."""
+
+
+class PerceptionActor(Actor[PerceptionConfig]):
+    Config = PerceptionConfig
+
+    async def setup(self) -> None:
+        from moka_rt.perception import HttpSegmenter
+
+        cfg = self.config
+        self.http_segmenter = None
+        if cfg.segmenter == "http":
+            self.http_segmenter = HttpSegmenter(
+                cfg.segmenter_url,
+                timeout_s=cfg.segmenter_timeout_s,
+                max_retries=cfg.segmenter_retries,
+            )
+        self._frames: dict[str, object] = {}
+        self.ctx.serve("marks", self.marks, msgs.MarksRequest)
+
+    def _segmenter(self, camera: str) -> Segmenter:
+        from moka_rt.perception import SimSegmenter
+
+        if self.http_segmenter is not None:
+            return self.http_segmenter
+
+        async def sim_masks(names: list[str]) -> dict[str, np.ndarray]:
+            return await self._sim_masks(names, camera)
+
+        return SimSegmenter(sim_masks)
+
+    async def _sim_masks(self, names: list[str], camera: str) -> dict[str, np.ndarray]:
+        reply = await self.ctx.call(
+            self.config.camera_actor,
+            "segment",
+            msgs.SegmentRequest(names=list(names), camera=camera),
+            msgs.SegmentReply,
+            timeout=self.config.call_timeout_s,
+        )
+        return {m.name: m.mask.to_numpy().astype(bool) for m in reply.masks}
+
+    async def _frame(self, camera: str) -> msgs.CameraFrame:
+        if self.config.frame_source == "capture":
+            return await self.ctx.call(
+                self.config.camera_actor,
+                "capture",
+                msgs.CaptureRequest(camera=camera),
+                msgs.CameraFrame,
+                timeout=self.config.call_timeout_s,
+            )
+        sub = self._frames.get(camera)
+        if sub is None:
+            sub = self._frames[camera] = self.ctx.subscribe(
+                self.ctx.keys.camera(camera), msgs.CameraFrame
+            )
+        return await sub.next(timeout=self.config.stream_timeout_s)
+
+    async def marks(self, req: msgs.MarksRequest) -> msgs.MarksReply:
+        from moka_rt.perception.annotate import annotate_subtask
+
+        frame = await self._frame(req.camera)
+        rgb = frame.rgb.to_numpy()
+        names = [n for n in (req.object_grasped, req.object_unattached) if n]
+        found = await self._segmenter(req.camera).segment(rgb, names) if names else {}
+        masks = {name: m.mask for name, m in found.items()}
+        cfg = self.config
+        annotated = await self.ctx.run_blocking(
+            annotate_subtask,
+            rgb,
+            masks,
+            req.object_grasped,
+            req.object_unattached,
+            grid_rows=cfg.grid_rows,
+            grid_cols=cfg.grid_cols,
+            num_boundary=cfg.num_boundary,
+            min_area=cfg.min_area,
+        )
+        self.ctx.event(
+            "marks",
+            f"marked {', '.join(names) or 'no objects'}: {len(annotated.markset.marks)} points",
+            objects=names,
+            points=len(annotated.markset.marks),
+        )
+        return msgs.MarksReply(
+            annotated_png=annotated.png,
+            markset=annotated.markset,
+            masks=[
+                msgs.ObjectMask(
+                    name=n,
+                    mask=msgs.Array.from_numpy(masks[n].astype(np.uint8)),
+                    box=list(annotated.boxes[n]),
+                )
+                for n in names
+            ],
+            frame=frame,
+        )
+
+    async def shutdown(self) -> None:
+        if getattr(self, "http_segmenter", None) is not None:
+            await self.http_segmenter.aclose()

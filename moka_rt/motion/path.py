@@ -1,0 +1,299 @@
+"""From an affordance and a grasp to the fingertip poses that perform the subtask.
+
+With a grasp: open, go above the grasp, descend, close, lift to a safe height; the function
+point is then rigidly attached to the hand (its offset from the grasp, expressed in the hand
+frame at grasp time), and the hand turns so the grasp->function axis points along
+``target_angle`` while the function point visits pre-contact, target and post-contact; finally
+release (if the task says so) and retreat up. With nothing grasped the function point is the
+fingertip centre of the closed gripper.
+
+Yaw: the gripper is symmetric under a half turn, so the grasp yaw may be taken ``+- pi``; the
+planner picks the grasp yaw and the carrying yaw that need the least turning from
+``start_yaw`` within the yaw limits, and turns as far as the limits allow when they bind.
+``upward``/``downward`` cannot be reached with a 4-DoF top-down hand: the grasp yaw is kept
+and the function point's vertical offset stays as grasped.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Protocol
+
+import numpy as np
+
+from moka_rt.grasping.grasp import Grasp
+from moka_rt.motion.affordance import TARGET_DIRECTIONS, Affordance3D
+from moka_rt.motion.errors import PathPlanningError
+from moka_rt.motion.pose import rotate_z, wrap_angle
+
+logger = logging.getLogger(__name__)
+
+
+class Phase(StrEnum):
+    """What a path pose is for; equal to its plain string name."""
+
+    PRE_GRASP = "pre_grasp"
+    DESCEND = "descend"
+    CLOSE = "close"
+    LIFT = "lift"
+    TRANSPORT = "transport"
+    """At safe height above the first waypoint, turned to the carrying yaw."""
+    PRE_CONTACT = "pre_contact"
+    TARGET = "target"
+    POST_CONTACT = "post_contact"
+    RELEASE = "release"
+    RETREAT = "retreat"
+    NEUTRAL = "neutral"
+    SCRIPTED = "scripted"
+
+
+@dataclass(frozen=True, eq=False)
+class PathPose:
+    """One fingertip target: reach it in a straight line, then hold for ``settle_s``."""
+
+    position: np.ndarray
+    """Fingertip centre, world frame, shape (3,), metres."""
+    yaw: float
+    """Hand yaw about world z (rad), not wrapped: consecutive yaws are continuous."""
+    gripper: float
+    """Commanded opening (m) from the moment the motion to this pose starts."""
+    phase: Phase
+    settle_s: float = 0.0
+    max_speed: float | None = None
+    """Fingertip speed limit (m/s) on the way here; ``None``: the trajectory's limits."""
+
+    def __post_init__(self) -> None:
+        position = np.asarray(self.position, dtype=float).reshape(-1)
+        if position.shape != (3,) or not np.all(np.isfinite(position)):
+            raise PathPlanningError(f"path pose position must be 3 finite numbers: {self}")
+        object.__setattr__(self, "position", position)
+        object.__setattr__(self, "phase", Phase(self.phase))
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    """Gripper openings, settle times, speeds and limits of :func:`plan_path`."""
+
+    open_width: float = 0.08
+    closed_width: float = 0.0
+    close_settle_s: float = 0.8
+    release_settle_s: float = 0.5
+    descend_speed: float = 0.08
+    """Speed of the last approach to a grasp and to a waypoint from safe height."""
+    contact_speed: float = 0.10
+    """Speed while the function point moves from pre-contact through target to post-contact."""
+    retreat_height: float = 0.10
+    yaw_limits: tuple[float, float] = (-2.0, 3.4)
+    """Hand yaws (rad) the arm reaches pointing down. For the Panda, yaw ~ pi/4 - q7 + q1 with
+    q7 in +-2.8973 gives [-2.11, 3.68] at q1 = 0; these defaults keep a margin. Tune them to
+    the robot's hand frame."""
+    floor_z: float | None = None
+    """Lowest fingertip height allowed (e.g. table top + 5 mm); ``None``: no floor."""
+
+    def __post_init__(self) -> None:
+        low, high = self.yaw_limits
+        if not high - low > math.pi:
+            raise PathPlanningError(
+                f"yaw_limits {self.yaw_limits} must span more than pi so every grasp fits"
+            )
+
+
+class _Waypoint(Protocol):
+    pos: np.ndarray
+    yaw: float
+    gripper: float
+    settle_s: float
+    max_speed: float
+
+
+def plan_path(
+    affordance: Affordance3D,
+    grasp: Grasp | None,
+    *,
+    safe_z: float,
+    approach_height: float = 0.10,
+    start_yaw: float = 0.0,
+    config: PathConfig | None = None,
+) -> list[PathPose]:
+    """The fingertip poses that perform ``affordance``, in order.
+
+    ``grasp`` is the grasp to execute (``None`` when the affordance has no grasp keypoint),
+    ``safe_z`` the world height clear of everything (:func:`safe_height_from_depth`),
+    ``approach_height`` how far above the grasp or first waypoint the final approach starts,
+    ``start_yaw`` the hand's current yaw.
+    """
+    cfg = config or PathConfig()
+    if affordance.grasp is not None and grasp is None:
+        raise PathPlanningError(
+            "the affordance has a grasp keypoint but no grasp was given: sample one with "
+            "AntipodalGraspSampler and select_grasp, or use Affordance3D.known_grasp()"
+        )
+    if grasp is None:
+        return _push_path(affordance, safe_z, approach_height, _clamp_yaw(start_yaw, cfg), cfg)
+    return _grasp_path(affordance, grasp, safe_z, approach_height, start_yaw, cfg)
+
+
+def _grasp_path(
+    aff: Affordance3D,
+    grasp: Grasp,
+    safe_z: float,
+    approach: float,
+    start_yaw: float,
+    cfg: PathConfig,
+) -> list[PathPose]:
+    function = aff.function if aff.function is not None else grasp.position
+    offset_world = function - grasp.position
+    grasp_yaw, carry_yaw = _choose_yaws(
+        grasp.yaw, offset_world[:2], aff.target_angle, start_yaw, cfg
+    )
+    offset_hand = rotate_z(offset_world, -grasp_yaw)
+    hang = max(0.0, -offset_world[2])  # how far the function point hangs below the fingertip
+    g = grasp.position
+    above = max(safe_z, g[2] + approach)
+    poses = [
+        PathPose(np.array([g[0], g[1], above]), grasp_yaw, cfg.open_width, Phase.PRE_GRASP),
+        PathPose(g, grasp_yaw, cfg.open_width, Phase.DESCEND, max_speed=cfg.descend_speed),
+        PathPose(g, grasp_yaw, cfg.closed_width, Phase.CLOSE, settle_s=cfg.close_settle_s),
+        PathPose(np.array([g[0], g[1], above + hang]), grasp_yaw, cfg.closed_width, Phase.LIFT),
+    ]
+    waypoints = aff.waypoints()
+    if not waypoints:
+        return poses + _release_and_retreat(aff.release, poses[-1], safe_z, hang, cfg, False)
+    poses += _visit(waypoints, offset_hand, carry_yaw, above + hang, cfg)
+    return poses + _release_and_retreat(aff.release, poses[-1], safe_z, hang, cfg, True)
+
+
+def _push_path(
+    aff: Affordance3D, safe_z: float, approach: float, yaw: float, cfg: PathConfig
+) -> list[PathPose]:
+    waypoints = aff.waypoints()
+    if not waypoints:
+        raise PathPlanningError(
+            "nothing to do: the affordance has neither a grasp nor pre-contact/target/"
+            "post-contact points"
+        )
+    first = waypoints[0][1]
+    travel = max(safe_z, first[2] + approach)
+    poses = _visit(waypoints, np.zeros(3), yaw, travel, cfg)
+    return poses + _release_and_retreat(False, poses[-1], safe_z, 0.0, cfg, True)
+
+
+def _visit(
+    waypoints: list[tuple[str, np.ndarray]],
+    offset_hand: np.ndarray,
+    yaw: float,
+    travel_z: float,
+    cfg: PathConfig,
+) -> list[PathPose]:
+    """Transport at ``travel_z`` above the first waypoint, then the function point (fingertip
+    plus ``offset_hand`` turned by ``yaw``) through every waypoint."""
+    offset = rotate_z(offset_hand, yaw)
+    gripper = cfg.closed_width
+    fingertips = [(name, point - offset) for name, point in waypoints]
+    first = fingertips[0][1]
+    poses = [PathPose(np.array([first[0], first[1], travel_z]), yaw, gripper, Phase.TRANSPORT)]
+    for k, (name, tip) in enumerate(fingertips):
+        if cfg.floor_z is not None and tip[2] < cfg.floor_z:
+            logger.warning(
+                "%s: fingertip %.3f m would go below the floor %.3f m; the function point "
+                "stops %.1f mm short",
+                name,
+                tip[2],
+                cfg.floor_z,
+                (cfg.floor_z - tip[2]) * 1000,
+            )
+            tip = np.array([tip[0], tip[1], cfg.floor_z])
+        speed = cfg.descend_speed if k == 0 else cfg.contact_speed
+        poses.append(PathPose(tip, yaw, gripper, Phase(name), max_speed=speed))
+    return poses
+
+
+def _release_and_retreat(
+    release: bool, last: PathPose, safe_z: float, hang: float, cfg: PathConfig, retreat: bool
+) -> list[PathPose]:
+    poses = []
+    if release:
+        poses.append(
+            PathPose(last.position, last.yaw, cfg.open_width, Phase.RELEASE, cfg.release_settle_s)
+        )
+        hang = 0.0
+    if retreat or release:
+        up = max(last.position[2] + cfg.retreat_height, safe_z + hang)
+        gripper = cfg.open_width if release else last.gripper
+        top = np.array([last.position[0], last.position[1], up])
+        poses.append(PathPose(top, last.yaw, gripper, Phase.RETREAT))
+    return poses
+
+
+def _clamp_yaw(yaw: float, cfg: PathConfig) -> float:
+    low, high = cfg.yaw_limits
+    return min(max(yaw, low), high)
+
+
+def _choose_yaws(
+    grasp_yaw: float, offset_xy: np.ndarray, angle: str, start_yaw: float, cfg: PathConfig
+) -> tuple[float, float]:
+    """Grasp yaw (``grasp_yaw + k pi``) and carrying yaw with the least total turning.
+
+    The carrying yaw turns the grasp->function axis (``offset_xy`` at grasp time) onto the
+    ``target_angle`` direction; without a direction or offset it equals the grasp yaw.
+    """
+    low, high = cfg.yaw_limits
+    direction = TARGET_DIRECTIONS[angle]
+    if direction is None or np.linalg.norm(offset_xy) < 1e-3:
+        turn = 0.0
+    else:
+        turn = wrap_angle(
+            math.atan2(direction[1], direction[0]) - math.atan2(offset_xy[1], offset_xy[0])
+        )
+    candidates = []
+    for k, m in itertools.product(range(-2, 3), range(-1, 2)):
+        yaw0 = grasp_yaw + k * math.pi
+        if low <= yaw0 <= high:
+            carry = yaw0 + turn + 2 * math.pi * m
+            overshoot = max(low - carry, carry - high, 0.0)
+            turning = abs(yaw0 - start_yaw) + abs(carry - yaw0)
+            candidates.append(((overshoot, turning), yaw0, carry))
+    if not candidates:
+        raise PathPlanningError(f"no yaw {grasp_yaw} + k*pi lies inside {cfg.yaw_limits}")
+    (overshoot, _), yaw0, carry = min(candidates, key=lambda c: c[0])
+    if overshoot > 1e-9:
+        logger.warning(
+            "target_angle %r needs %.2f rad more hand turn than the yaw limits %s allow: "
+            "the tool will point that far off",
+            angle,
+            overshoot,
+            cfg.yaw_limits,
+        )
+    return yaw0, min(max(carry, low), high)
+
+
+def plan_neutral_path(
+    position: np.ndarray,
+    yaw: float,
+    neutral_position: np.ndarray,
+    neutral_yaw: float,
+    *,
+    safe_z: float,
+    gripper: float,
+) -> list[PathPose]:
+    """Up to ``safe_z`` (if below it), then to the neutral pose (out of the camera's view)."""
+    position = np.asarray(position, dtype=float)
+    up = np.array([position[0], position[1], max(position[2], safe_z)])
+    poses = []
+    if up[2] > position[2] + 1e-4:
+        poses.append(PathPose(up, yaw, gripper, Phase.RETREAT))
+    return [*poses, PathPose(neutral_position, neutral_yaw, gripper, Phase.NEUTRAL)]
+
+
+def path_from_waypoints(waypoints: Sequence[_Waypoint]) -> list[PathPose]:
+    """Path poses of a scripted solution's :class:`moka_rt.sim.tasks.base.EEWaypoint` list."""
+    return [
+        PathPose(w.pos, w.yaw, w.gripper, Phase.SCRIPTED, w.settle_s, w.max_speed)
+        for w in waypoints
+    ]

@@ -1,0 +1,59 @@
+"""One subtask's marks: keypoints proposed on the segmented objects, drawn over the waypoint
+grid (DESIGN.md section 1, steps 3 and 4)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from moka_rt import msgs
+from moka_rt.perception.grid import TileGrid
+from moka_rt.perception.keypoints import propose_keypoints
+from moka_rt.perception.marks import draw_marks
+from moka_rt.perception.png import encode_png
+
+
+@dataclass(frozen=True)
+class AnnotatedImage:
+    """The annotated image (RGB and its lossless PNG) and what was drawn on it."""
+
+    rgb: np.ndarray
+    png: bytes
+    markset: msgs.MarkSet
+    boxes: dict[str, tuple[int, int, int, int]]
+    """Each object's mask box (x0, y0, x1, y1), ends exclusive."""
+
+
+def mask_box(mask: np.ndarray) -> tuple[int, int, int, int]:
+    ys, xs = np.nonzero(mask)
+    return int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
+
+
+def annotate_subtask(
+    rgb: np.ndarray,
+    masks: Mapping[str, np.ndarray],
+    object_grasped: str,
+    object_unattached: str,
+    *,
+    grid_rows: int = 5,
+    grid_cols: int = 5,
+    num_boundary: int = 5,
+    min_area: int = 50,
+) -> AnnotatedImage:
+    """Propose keypoints on the grasped (red ``P``) and unattached (blue ``Q``) objects' masks
+    and draw them with the grid. Raises :class:`MaskTooSmallError` for a mask too small to mark.
+    """
+    height, width = rgb.shape[:2]
+    grid = TileGrid(width, height, rows=grid_rows, cols=grid_cols)
+    grasped = unattached = None
+    if object_grasped:
+        points = propose_keypoints(masks[object_grasped], num_boundary, min_area=min_area)
+        grasped = (object_grasped, points)
+    if object_unattached:
+        points = propose_keypoints(masks[object_unattached], num_boundary, min_area=min_area)
+        unattached = (object_unattached, points)
+    annotated, markset = draw_marks(rgb, grasped, unattached, grid)
+    boxes = {name: mask_box(masks[name]) for name in (object_grasped, object_unattached) if name}
+    return AnnotatedImage(annotated, encode_png(annotated), markset, boxes)
