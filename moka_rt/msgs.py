@@ -295,6 +295,49 @@ class GraspReply(Msg):
 
 
 # ---------------------------------------------------------------------------------------------
+# Control (``<ns>/rpc/controller/execute`` and ``neutral``, both goals)
+
+
+class PathPoseMsg(Msg):
+    """A pose of a motion path: fingertip position (world), yaw, gripper opening, phase."""
+
+    position: list[float]
+    yaw: float
+    gripper: float
+    phase: str
+    settle_s: float = 0.0
+    max_speed: float = 0.0
+    """Fingertip speed cap (m/s) on the way to this pose; 0 = the controller's limits."""
+
+
+class ExecuteRequest(Msg):
+    path: list[PathPoseMsg]
+    label: str = ""
+
+
+class NeutralRequest(Msg):
+    """Go to the neutral pose: first up to ``safe_z`` (world, m), then in joint space."""
+
+    safe_z: float = 0.0
+    gripper: float = -1.0
+    """Gripper opening on the way; -1 keeps the current command."""
+
+
+class MotionProgress(Msg):
+    progress: float
+    phase: str
+
+
+class MotionResult(Msg):
+    """How a motion ended: ``status`` is ``succeeded``, ``tracking_error``, ``stalled``,
+    ``stale_state``, ``grasp_lost``, ``cancelled`` or ``planning_error``."""
+
+    status: str
+    reason: str = ""
+    duration_s: float = 0.0
+
+
+# ---------------------------------------------------------------------------------------------
 # Runtime: clock, events, metrics, calls, goals, actor info
 
 

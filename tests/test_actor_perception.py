@@ -9,8 +9,14 @@ import pytest
 from moka_rt import msgs
 from moka_rt.perception import decode_png, deproject
 from moka_rt.runtime import RemoteError
-from tests.kernel_harness import client_context, free_port, group_process, router, spawn, \
-    write_config
+from tests.kernel_harness import (
+    client_context,
+    free_port,
+    group_process,
+    router,
+    spawn,
+    write_config,
+)
 
 CONFIG = """
 [runtime]
@@ -39,9 +45,12 @@ async def test_marks_on_a_task_scene(tmp_path):
             async with client_context(port, ns) as ctx:
                 await ctx.wait_for_actors(["sim", "perception"], timeout=60)
                 reply = await ctx.call(
-                    "perception", "marks",
+                    "perception",
+                    "marks",
                     msgs.MarksRequest(object_grasped="glasses", object_unattached="glasses_case"),
-                    msgs.MarksReply, timeout=30)
+                    msgs.MarksReply,
+                    timeout=30,
+                )
                 annotated = decode_png(reply.annotated_png)
                 rgb = reply.frame.rgb.to_numpy()
                 assert annotated.shape == rgb.shape and not np.array_equal(annotated, rgb)
@@ -67,12 +76,20 @@ async def test_marks_on_a_task_scene(tmp_path):
                 assert abs(point[2] - glasses.position[2]) < 0.05
 
                 with pytest.raises(RemoteError) as missing:
-                    await ctx.call("perception", "marks",
-                                   msgs.MarksRequest(object_grasped="unicorn"),
-                                   msgs.MarksReply, timeout=30)
+                    await ctx.call(
+                        "perception",
+                        "marks",
+                        msgs.MarksRequest(object_grasped="unicorn"),
+                        msgs.MarksReply,
+                        timeout=30,
+                    )
                 assert "unicorn" in missing.value.remote_message
 
-                push = await ctx.call("perception", "marks",
-                                      msgs.MarksRequest(object_unattached="broom"),
-                                      msgs.MarksReply, timeout=30)
+                push = await ctx.call(
+                    "perception",
+                    "marks",
+                    msgs.MarksRequest(object_unattached="broom"),
+                    msgs.MarksReply,
+                    timeout=30,
+                )
                 assert all(m.label.startswith("Q") for m in push.markset.marks)

@@ -1,0 +1,330 @@
+"""The ``controller`` actor: the 5 Hz control loop.
+
+Every tick, on absolute deadlines of the runtime clock, it reads the newest ``robot/state`` and
+publishes one ``robot/command``: the active motion's next pose, the neutral joint pose, or a hold
+of the last target. Motions arrive as goals (``execute``: a path, timed with ruckig and tracked
+by :class:`moka_rt.motion.tracking.MotionExecutor`; ``neutral``), report progress, end with a
+:class:`msgs.MotionResult` and can be cancelled, which holds the arm where it is. Tick lateness
+is published as a metric. It runs in its own process so nothing else can delay its ticks.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+
+import msgspec
+import numpy as np
+
+from moka_rt import msgs
+from moka_rt.runtime import Actor, GoalContext, LockstepClock
+
+NS = 1_000_000_000
+PANDA_NEUTRAL = [0.0, -1.45, 0.0, -2.75, 0.0, 2.9, 0.7853981633974483]
+
+
+class ControllerConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    period_ms: int = 200
+    """Control period: 200 ms is the 5 Hz loop."""
+    neutral_joints: list[float] = msgspec.field(default_factory=lambda: list(PANDA_NEUTRAL))
+    """Joint pose that keeps the arm out of the top camera's view."""
+    neutral_tolerance: float = 0.02
+    """Joint error (rad) at which the neutral pose counts as reached."""
+    neutral_timeout_s: float = 15.0
+    state_timeout_s: float = 0.5
+    """A robot state older than this stops the motion."""
+    max_velocity: list[float] = msgspec.field(default_factory=lambda: [0.25, 0.25, 0.25, 1.0])
+    """Fingertip x, y, z (m/s) and yaw (rad/s) limits of the trajectories."""
+    max_acceleration: list[float] = msgspec.field(default_factory=lambda: [1.0, 1.0, 1.0, 3.0])
+    max_jerk: list[float] = msgspec.field(default_factory=lambda: [5.0, 5.0, 5.0, 15.0])
+
+
+@dataclass
+class _Motion:
+    """The motion a goal is waiting on."""
+
+    kind: str
+    done: asyncio.Future[msgs.MotionResult]
+    goal: GoalContext
+    started_s: float
+    executor: object | None = None
+    joints: list[float] | None = None
+    gripper: float = 0.08
+    deadline_s: float = 0.0
+
+
+class ControllerActor(Actor[ControllerConfig]):
+    Config = ControllerConfig
+
+    async def setup(self) -> None:
+        from moka_rt.motion import tracking, trajectory
+        from moka_rt.motion.pose import top_down_quaternion, yaw_from_quaternion
+
+        self._trajectory, self._tracking = trajectory, tracking
+        self._quat, self._yaw_of = top_down_quaternion, yaw_from_quaternion
+        cfg = self.config
+        self.limits = trajectory.MotionLimits(
+            max_velocity=tuple(cfg.max_velocity),
+            max_acceleration=tuple(cfg.max_acceleration),
+            max_jerk=tuple(cfg.max_jerk),
+        )
+        self.states = self.ctx.subscribe("robot/state", msgs.RobotState)
+        self.motion: _Motion | None = None
+        self.hold: msgs.RobotCommand | None = None
+        self.seq = 0
+        self.ticks = 0
+        self.missed = 0
+        self._lateness: list[float] = []
+        self.ctx.serve_goal("execute", self.execute, msgs.ExecuteRequest)
+        self.ctx.serve_goal("neutral", self.neutral, msgs.NeutralRequest)
+
+    # -- goals ---------------------------------------------------------------------------------
+
+    async def execute(self, req: msgs.ExecuteRequest, goal: GoalContext) -> msgs.MotionResult:
+        from moka_rt.motion.path import PathPlanningError, PathPose
+        from moka_rt.motion.wire import path_from_msgs
+
+        state = await self._fresh_state()
+        try:
+            path = path_from_msgs(req.path)
+        except (PathPlanningError, ValueError) as exc:
+            return msgs.MotionResult(status="planning_error", reason=f"bad path: {exc}")
+        start = (
+            PathPose(
+                np.array(state.ee_position),
+                self._yaw_of(np.array(state.ee_quaternion)),
+                state.gripper_width,
+                path[0].phase,
+            )
+            if path
+            else None
+        )
+        try:
+            trajectory = await self.ctx.run_blocking(
+                self._trajectory.plan_trajectory, path, self.limits, start
+            )
+        except (self._trajectory.TrajectoryError, ValueError) as exc:
+            return msgs.MotionResult(status="planning_error", reason=str(exc))
+        executor = self._tracking.MotionExecutor(trajectory)
+        self.ctx.event(
+            "motion",
+            f"executing {req.label or 'motion'}: {len(path)} poses, {trajectory.duration:.1f} s",
+        )
+        return await self._run_motion(
+            _Motion("execute", self._future(), goal, self._now_s(), executor=executor)
+        )
+
+    async def neutral(self, req: msgs.NeutralRequest, goal: GoalContext) -> msgs.MotionResult:
+        state = await self._fresh_state()
+        gripper = (
+            req.gripper
+            if req.gripper >= 0
+            else (self.hold.gripper if self.hold else state.gripper_width)
+        )
+        pos = np.array(state.ee_position)
+        if req.safe_z > pos[2] + 0.01:
+            from moka_rt.motion.path import PathPose, Phase
+
+            yaw = self._yaw_of(np.array(state.ee_quaternion))
+            up = [PathPose(np.array([pos[0], pos[1], req.safe_z]), yaw, gripper, Phase.RETREAT)]
+            start = PathPose(pos, yaw, gripper, Phase.RETREAT)
+            trajectory = self._trajectory.plan_trajectory(up, self.limits, start)
+            lifted = await self._run_motion(
+                _Motion(
+                    "execute",
+                    self._future(),
+                    goal,
+                    self._now_s(),
+                    executor=self._tracking.MotionExecutor(trajectory),
+                )
+            )
+            if lifted.status != "succeeded":
+                return lifted
+        motion = _Motion(
+            "neutral",
+            self._future(),
+            goal,
+            self._now_s(),
+            joints=list(self.config.neutral_joints),
+            gripper=gripper,
+            deadline_s=self._now_s() + self.config.neutral_timeout_s,
+        )
+        return await self._run_motion(motion)
+
+    def _future(self) -> asyncio.Future[msgs.MotionResult]:
+        return asyncio.get_running_loop().create_future()
+
+    async def _run_motion(self, motion: _Motion) -> msgs.MotionResult:
+        if self.motion is not None:
+            self._end(msgs.MotionResult(status="cancelled", reason="replaced by a new motion"))
+        self.motion = motion
+        try:
+            result = await asyncio.shield(motion.done)
+        except asyncio.CancelledError:
+            if self.motion is motion:
+                self._hold_here("cancelled")
+                self.motion = None
+            raise
+        result.duration_s = self._now_s() - motion.started_s
+        return result
+
+    async def _fresh_state(self) -> msgs.RobotState:
+        deadline = time.monotonic() + max(2.0, 4 * self.config.state_timeout_s)
+        while True:
+            state = self.states.latest()
+            if state is not None and self._age_s(state) <= self.config.state_timeout_s:
+                return state
+            if time.monotonic() > deadline:
+                raise RuntimeError("no fresh robot/state: is the robot (or sim) running?")
+            await asyncio.sleep(0.01)
+
+    # -- the loop ------------------------------------------------------------------------------
+
+    def _now_s(self) -> float:
+        return self.ctx.clock.now_ns() / NS
+
+    def _age_s(self, state: msgs.RobotState) -> float:
+        return (self.ctx.clock.now_ns() - state.stamp_ns) / NS
+
+    async def run(self) -> None:
+        clock = self.ctx.clock
+        if isinstance(clock, LockstepClock):
+            await clock.wait_started()
+        period = self.config.period_ms * 1_000_000
+        deadline = clock.now_ns()
+        lockstep = isinstance(clock, LockstepClock)
+        while True:
+            await clock.sleep_until_ns(deadline)
+            late_ns = 0 if lockstep else time.time_ns() - deadline
+            self._tick()
+            self._record_lateness(late_ns / 1e6, period)
+            deadline += period
+            if clock.now_ns() >= deadline + period:
+                # Fell more than a period behind: skip the missed ticks, keep the phase.
+                skipped = (clock.now_ns() - deadline) // period
+                self.missed += int(skipped)
+                deadline += skipped * period
+
+    def _record_lateness(self, late_ms: float, period_ns: int) -> None:
+        self.ticks += 1
+        self._lateness.append(late_ms)
+        if late_ms * 1e6 > period_ns:
+            self.missed += 1
+        if len(self._lateness) >= 5:
+            values = np.array(self._lateness)
+            self.ctx.gauge("tick_lateness_ms.p50", float(np.percentile(values, 50)))
+            self.ctx.gauge("tick_lateness_ms.max", float(values.max()))
+            self.ctx.gauge("ticks", self.ticks)
+            self.ctx.gauge("missed_ticks", self.missed)
+            self._lateness.clear()
+
+    def _tick(self) -> None:
+        state = self.states.latest()
+        now_ns = self.ctx.clock.now_ns()
+        motion = self.motion
+        command: msgs.RobotCommand | None = None
+        if motion is not None and state is not None:
+            command = self._step_motion(motion, state, now_ns)
+        if command is None:
+            command = self._hold_command(state)
+        if command is not None:
+            self.seq += 1
+            command.stamp_ns, command.seq = now_ns, self.seq
+            self.ctx.publish("robot/command", command)
+
+    def _step_motion(
+        self, motion: _Motion, state: msgs.RobotState, now_ns: int
+    ) -> msgs.RobotCommand | None:
+        now_s = now_ns / NS
+        if motion.kind == "neutral":
+            error = np.abs(np.array(state.joint_positions) - np.array(motion.joints)).max()
+            settled = max(map(abs, state.joint_velocities)) < 0.05
+            if error < self.config.neutral_tolerance and settled:
+                self.hold = self._joint_command(motion)
+                self._end(msgs.MotionResult(status="succeeded"))
+                return self._joint_command(motion)
+            if self._age_s(state) > self.config.state_timeout_s:
+                self._end(msgs.MotionResult(status="stale_state", reason="robot state is stale"))
+                return None
+            if now_s > motion.deadline_s:
+                self._end(
+                    msgs.MotionResult(
+                        status="stalled",
+                        reason=(
+                            f"neutral pose not reached in {self.config.neutral_timeout_s:.0f} s "
+                            f"(joint error {error:.3f} rad)"
+                        ),
+                    )
+                )
+                return None
+            motion.goal.progress(msgs.MotionProgress(progress=0.0, phase="neutral"))
+            return self._joint_command(motion)
+        executor = motion.executor
+        step = executor.step(
+            now_s,
+            np.array(state.ee_position),
+            self._yaw_of(np.array(state.ee_quaternion)),
+            state.gripper_width,
+            state.stamp_ns / NS,
+        )
+        command = self._pose_command(step.command)
+        self.hold = command
+        if step.done:
+            self._end(msgs.MotionResult(status=str(step.status), reason=step.reason))
+        else:
+            motion.goal.progress(msgs.MotionProgress(progress=step.progress, phase=step.phase))
+        return command
+
+    def _joint_command(self, motion: _Motion) -> msgs.RobotCommand:
+        return msgs.RobotCommand(
+            stamp_ns=0, seq=0, mode="joints", joints=motion.joints, gripper=motion.gripper
+        )
+
+    def _pose_command(self, pose) -> msgs.RobotCommand:
+        return msgs.RobotCommand(
+            stamp_ns=0,
+            seq=0,
+            mode="pose",
+            position=[float(v) for v in pose.position],
+            quaternion=[float(v) for v in self._quat(pose.yaw)],
+            gripper=float(pose.gripper),
+        )
+
+    def _hold_command(self, state: msgs.RobotState | None) -> msgs.RobotCommand | None:
+        """Repeat the last target; before any, hold the measured pose."""
+        if self.hold is None:
+            if state is None:
+                return None
+            self.hold = self._here(state, state.gripper_width)
+        return msgspec.structs.replace(self.hold)
+
+    def _here(self, state: msgs.RobotState, gripper: float) -> msgs.RobotCommand:
+        return msgs.RobotCommand(
+            stamp_ns=0,
+            seq=0,
+            mode="pose",
+            position=list(state.ee_position),
+            quaternion=list(state.ee_quaternion),
+            gripper=gripper,
+        )
+
+    def _hold_here(self, reason: str) -> None:
+        """Stop where the arm is now, keeping the gripper as commanded."""
+        state = self.states.latest()
+        if state is not None:
+            gripper = self.hold.gripper if self.hold is not None else state.gripper_width
+            self.hold = self._here(state, gripper)
+        self.ctx.event("motion", f"motion stopped: {reason}; holding")
+
+    def _end(self, result: msgs.MotionResult) -> None:
+        motion, self.motion = self.motion, None
+        if motion is not None and not motion.done.done():
+            motion.done.set_result(result)
+
+    async def shutdown(self) -> None:
+        # Leave the arm holding where it is: one last hold command, then silence (the robot's
+        # watchdog keeps it still).
+        if getattr(self, "states", None) is not None:
+            self._hold_here("controller shutting down")
+            self._tick()

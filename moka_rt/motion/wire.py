@@ -1,0 +1,33 @@
+"""Conversions between motion paths and wire messages."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from moka_rt import msgs
+from moka_rt.motion.path import PathPose, Phase
+
+
+def path_to_msgs(path: Sequence[PathPose]) -> list[msgs.PathPoseMsg]:
+    return [
+        msgs.PathPoseMsg(
+            position=[float(v) for v in p.position],
+            yaw=float(p.yaw),
+            gripper=float(p.gripper),
+            phase=str(p.phase),
+            settle_s=float(p.settle_s),
+            max_speed=float(p.max_speed or 0.0),
+        )
+        for p in path
+    ]
+
+
+def path_from_msgs(poses: Sequence[msgs.PathPoseMsg]) -> list[PathPose]:
+    return [
+        PathPose(
+            np.array(p.position), p.yaw, p.gripper, Phase(p.phase), p.settle_s, p.max_speed or None
+        )
+        for p in poses
+    ]
