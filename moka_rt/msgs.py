@@ -239,6 +239,55 @@ class MotionReply(Msg):
 
 
 # ---------------------------------------------------------------------------------------------
+# Reasoning (``<ns>/rpc/reasoning/plan`` and ``motion``, both goals)
+
+
+class PlanRequest(Msg):
+    """High-level reasoning: split ``instruction`` into subtasks, looking at ``image_png``."""
+
+    instruction: str
+    image_png: bytes
+
+
+class PlanAnswer(Msg):
+    """The validated plan, or ``error`` (a reasoning failure) after the bounded re-asks."""
+
+    subtasks: list[PlannedSubtask]
+    text: str
+    """The VLM's last reply, verbatim."""
+    attempts: int
+    backend: str
+    model: str
+    latency_s: float
+    """Time spent waiting for the VLM."""
+    error: str = ""
+
+
+class MotionQuery(Msg):
+    """Low-level reasoning for subtask ``subtask_index`` on its annotated image."""
+
+    subtask_index: int
+    subtask: PlannedSubtask
+    annotated_png: bytes
+    markset: MarkSet
+    intrinsics: list[list[float]]
+    extrinsics: list[list[float]]
+    table_z: float = 0.0
+
+
+class MotionAnswer(Msg):
+    """The validated reply, or ``error`` (a reasoning failure) after the bounded re-asks."""
+
+    reply: MotionReply | None
+    text: str
+    attempts: int
+    backend: str
+    model: str
+    latency_s: float
+    error: str = ""
+
+
+# ---------------------------------------------------------------------------------------------
 # Perception (``<ns>/rpc/perception/marks``)
 
 
@@ -335,6 +384,32 @@ class MotionResult(Msg):
     status: str
     reason: str = ""
     duration_s: float = 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# The episode (``<ns>/rpc/orchestrator/episode``, a goal)
+
+
+class EpisodeRequest(Msg):
+    """Run one MOKA episode: reset the sim to ``task``/``seed`` ("" / -1 keep them)."""
+
+    task: str = ""
+    seed: int = -1
+    instruction: str = ""
+    output_dir: str = ""
+
+
+class EpisodeProgress(Msg):
+    subtask: int
+    attempt: int
+    stage: str
+
+
+class EpisodeResult(Msg):
+    success: bool
+    folder: str
+    record_json: bytes
+    """The episode's ``episode.json``."""
 
 
 # ---------------------------------------------------------------------------------------------

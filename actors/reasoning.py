@@ -1,0 +1,200 @@
+"""The ``reasoning`` actor: the VLM queries of MOKA as cancellable goals.
+
+``reasoning/plan`` (high-level: instruction + image -> subtasks) and ``reasoning/motion``
+(low-level: subtask + annotated image -> keypoints, waypoints, angle). Each reply is parsed and
+validated against what was drawn; a bad reply is re-asked with the error stated, a bounded number
+of times, then answered as a reasoning failure. The HTTP wait is async, so the event loop stays
+free while the VLM thinks. With the ``oracle`` backend the simulator's ground truth answers
+(``sim/task``, ``sim/ground_truth``).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import msgspec
+import numpy as np
+
+from moka_rt import msgs
+from moka_rt.reasoning.vlm.config import VLMConfig
+from moka_rt.runtime import Actor, GoalContext
+
+
+class ReasoningConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    vlm: VLMConfig = msgspec.field(default_factory=VLMConfig)
+    reasks: int = 2
+    """Re-asks after an invalid reply, each stating what was wrong."""
+    hierarchy: bool = True
+    """Ablation switch: ``false`` asks one query for every subtask (see the README)."""
+    point_descriptions: bool = True
+    """Ablation switch: ``false`` leaves the keypoint and waypoint definitions out."""
+    chain_of_thought: bool = True
+    """Ablation switch: ``false`` asks for the JSON without step-by-step reasoning."""
+    mode: Literal["zero-shot", "in-context"] = "zero-shot"
+    examples_dir: str = "runs/examples"
+    num_examples: int = 2
+    exclude_seed: int = -1
+    """In-context mode never uses examples recorded on this seed (the evaluated one)."""
+    sim_actor: str = "sim"
+    call_timeout_s: float = 15.0
+
+
+class ReasoningActor(Actor[ReasoningConfig]):
+    Config = ReasoningConfig
+
+    async def setup(self) -> None:
+        from moka_rt.reasoning.vlm.factory import make_backend
+
+        self.backend = make_backend(self.config.vlm)
+        self.ctx.serve_goal("plan", self.plan, msgs.PlanRequest)
+        self.ctx.serve_goal("motion", self.motion, msgs.MotionQuery)
+        self.ctx.event(
+            "vlm",
+            f"VLM backend {self.config.vlm.backend}"
+            + (f" ({self.config.vlm.model})" if self.config.vlm.model else ""),
+        )
+
+    async def _ask(self, request, parse):
+        from moka_rt.reasoning.errors import ReplyError
+        from moka_rt.reasoning.prompting import reask_request
+
+        latency, attempts, text, error = 0.0, 0, "", ""
+        reply = None
+        for attempts in range(1, self.config.reasks + 2):
+            answer = await self.backend.complete(request)
+            latency += answer.latency_s
+            text, reply = answer.text, answer
+            try:
+                return parse(text), text, attempts, latency, answer, ""
+            except ReplyError as exc:
+                error = str(exc)
+                self.ctx.event("reask", f"reply {attempts} invalid: {error}", level="warning")
+                request = reask_request(request, text, exc)
+        return None, text, attempts, latency, reply, error
+
+    async def plan(self, req: msgs.PlanRequest, goal: GoalContext) -> msgs.PlanAnswer:
+        from moka_rt.reasoning.oracle import OracleContext
+        from moka_rt.reasoning.prompting import plan_request
+        from moka_rt.reasoning.replies import parse_plan
+        from moka_rt.reasoning.vlm.base import VLMError
+
+        self.backend.new_episode()
+        request = plan_request(req.instruction, req.image_png)
+        if self.config.vlm.backend == "oracle":
+            from moka_rt.sim.tasks.base import Subtask
+
+            info = await self.ctx.call(
+                self.config.sim_actor,
+                "task",
+                msgs.Empty(),
+                msgs.TaskInfo,
+                timeout=self.config.call_timeout_s,
+            )
+            request = _with_context(
+                request,
+                OracleContext.for_plan(
+                    [
+                        Subtask(
+                            s.instruction, s.object_grasped, s.object_unattached, s.motion_direction
+                        )
+                        for s in info.subtasks
+                    ]
+                ),
+            )
+        try:
+            subtasks, text, attempts, latency, answer, error = await self._ask(request, parse_plan)
+        except VLMError as exc:
+            return msgs.PlanAnswer(
+                subtasks=[],
+                text="",
+                attempts=0,
+                backend=self._backend(),
+                model=self.config.vlm.model,
+                latency_s=0.0,
+                error=f"VLM: {exc}",
+            )
+        return msgs.PlanAnswer(
+            subtasks=subtasks or [],
+            text=text,
+            attempts=attempts,
+            backend=answer.backend if answer else self._backend(),
+            model=answer.model if answer else self.config.vlm.model,
+            latency_s=latency,
+            error=error,
+        )
+
+    async def motion(self, req: msgs.MotionQuery, goal: GoalContext) -> msgs.MotionAnswer:
+        from moka_rt.reasoning.oracle import OracleContext, PinholeCamera
+        from moka_rt.reasoning.prompting import motion_request
+        from moka_rt.reasoning.replies import parse_motion
+        from moka_rt.reasoning.vlm.base import VLMError
+
+        cfg = self.config
+        examples = self._examples() if cfg.mode == "in-context" else []
+        request = motion_request(
+            req.subtask,
+            req.annotated_png,
+            req.markset,
+            point_descriptions=cfg.point_descriptions,
+            chain_of_thought=cfg.chain_of_thought,
+            examples=examples,
+        )
+        if cfg.vlm.backend == "oracle":
+            from moka_rt.sim.wire import ground_truth_affordance
+
+            gt = await self.ctx.call(
+                cfg.sim_actor,
+                "ground_truth",
+                msgs.SubtaskIndex(index=req.subtask_index),
+                msgs.GroundTruth,
+                timeout=cfg.call_timeout_s,
+            )
+            camera = PinholeCamera(
+                np.asarray(req.intrinsics, float), np.asarray(req.extrinsics, float)
+            )
+            request = _with_context(
+                request,
+                OracleContext.for_motion(
+                    req.subtask, ground_truth_affordance(gt), req.markset, camera, req.table_z
+                ),
+            )
+
+        def parse(text: str) -> msgs.MotionReply:
+            return parse_motion(text, req.markset, req.subtask)
+
+        try:
+            reply, text, attempts, latency, answer, error = await self._ask(request, parse)
+        except VLMError as exc:
+            return msgs.MotionAnswer(
+                reply=None,
+                text="",
+                attempts=0,
+                backend=self._backend(),
+                model=cfg.vlm.model,
+                latency_s=0.0,
+                error=f"VLM: {exc}",
+            )
+        return msgs.MotionAnswer(
+            reply=reply,
+            text=text,
+            attempts=attempts,
+            backend=answer.backend if answer else self._backend(),
+            model=answer.model if answer else cfg.vlm.model,
+            latency_s=latency,
+            error=error,
+        )
+
+    def _backend(self) -> str:
+        return self.config.vlm.backend
+
+    def _examples(self) -> list:
+        from moka_rt.reasoning.examples import ExampleStore
+
+        store = ExampleStore(self.config.examples_dir)
+        return store.select(self.config.num_examples, exclude_seed=self.config.exclude_seed)
+
+
+def _with_context(request, context):
+    import dataclasses
+
+    return dataclasses.replace(request, context=context)

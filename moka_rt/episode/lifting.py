@@ -1,0 +1,176 @@
+"""Lift a validated motion reply to a 3D affordance (DESIGN.md section 1, step 6).
+
+Keypoints are the chosen marks' pixels deprojected with the frame's depth on their object's
+mask. Waypoints come from their tiles: the motion's horizontal direction ``d`` runs from the
+pre-contact tile to the post-contact tile; the pre-contact point is the point of its tile
+nearest to ``anchor - approach_distance * d`` and the post-contact point the point of its tile
+nearest to ``anchor + follow_distance * d`` (``anchor`` = the target keypoint, else the
+function or grasp keypoint). When both waypoints share a tile there is no horizontal motion and
+both sit over the anchor (inside their tile). Heights: ``same`` is the anchor's height,
+``above`` that plus ``above_offset``.
+
+This is MOKA's tile semantics made deterministic: a tile is a region, and the point taken in it
+is the one that best continues the motion through the target (``waypoint_mode = "nearest"``);
+``"sample"`` draws a pixel uniformly in the tile as the paper describes, ``"centre"`` takes the
+tile's centre.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from moka_rt import msgs
+from moka_rt.motion.affordance import Affordance3D
+from moka_rt.perception.errors import LiftingError
+from moka_rt.perception.grid import TileGrid
+from moka_rt.perception.lifting import deproject, project
+
+WaypointMode = Literal["nearest", "sample", "centre"]
+
+
+@dataclass(frozen=True)
+class LiftingConfig:
+    """How replies become 3D points (metres)."""
+
+    above_offset: float = 0.12
+    """Height of an ``above`` waypoint over the anchor."""
+    approach_distance: float = 0.08
+    """How far before the anchor the pre-contact point is sought, along the motion."""
+    follow_distance: float = 0.12
+    """How far past the anchor the post-contact point is sought, along the motion."""
+    waypoint_mode: WaypointMode = "nearest"
+
+
+@dataclass(frozen=True)
+class DepthFrame:
+    """What lifting needs of a camera frame."""
+
+    depth: np.ndarray
+    intrinsics: np.ndarray
+    extrinsics: np.ndarray
+
+    @classmethod
+    def from_msg(cls, frame: msgs.CameraFrame) -> DepthFrame:
+        return cls(
+            frame.depth.to_numpy(),
+            np.asarray(frame.intrinsics, float),
+            np.asarray(frame.extrinsics, float),
+        )
+
+
+def _mark(markset: msgs.MarkSet, label: str) -> msgs.Mark:
+    for mark in markset.marks:
+        if mark.label == label:
+            return mark
+    raise LiftingError(
+        f"label {label!r} was not drawn; drawn: {', '.join(m.label for m in markset.marks)}"
+    )
+
+
+def lift_keypoint(
+    label: str, markset: msgs.MarkSet, masks: Mapping[str, np.ndarray], frame: DepthFrame
+) -> np.ndarray:
+    """The world point of a drawn mark, with depth taken on its object's mask."""
+    mark = _mark(markset, label)
+    return deproject(
+        (mark.x, mark.y),
+        frame.depth,
+        frame.intrinsics,
+        frame.extrinsics,
+        mask=masks.get(mark.object),
+    )
+
+
+def _tile_point(
+    grid: TileGrid,
+    tile: str,
+    wanted: np.ndarray,
+    frame: DepthFrame,
+    mode: WaypointMode,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """A surface point inside ``tile``: nearest ``wanted`` (world), a random or the centre one."""
+    x0, y0, x1, y1 = grid.box(tile)
+    if mode == "sample":
+        pixel = grid.sample_pixel(tile, rng)
+    elif mode == "centre":
+        pixel = ((x0 + x1 - 1) // 2, (y0 + y1 - 1) // 2)
+    else:
+        u, v = project(wanted, frame.intrinsics, frame.extrinsics)
+        pixel = (int(np.clip(round(u), x0, x1 - 1)), int(np.clip(round(v), y0, y1 - 1)))
+    in_tile = np.zeros(frame.depth.shape[:2], dtype=bool)
+    in_tile[y0:y1, x0:x1] = True
+    return deproject(pixel, frame.depth, frame.intrinsics, frame.extrinsics, mask=in_tile)
+
+
+def _tile_centre_world(grid: TileGrid, tile: str, frame: DepthFrame) -> np.ndarray:
+    x0, y0, x1, y1 = grid.box(tile)
+    in_tile = np.zeros(frame.depth.shape[:2], dtype=bool)
+    in_tile[y0:y1, x0:x1] = True
+    centre = ((x0 + x1 - 1) // 2, (y0 + y1 - 1) // 2)
+    return deproject(centre, frame.depth, frame.intrinsics, frame.extrinsics, mask=in_tile)
+
+
+def lift_affordance(
+    reply: msgs.MotionReply,
+    markset: msgs.MarkSet,
+    masks: Mapping[str, np.ndarray],
+    frame: DepthFrame,
+    *,
+    config: LiftingConfig | None = None,
+    rng: np.random.Generator | None = None,
+    release: bool = True,
+) -> Affordance3D:
+    """The 3D affordance of ``reply`` (validated against ``markset``)."""
+    cfg = config or LiftingConfig()
+    rng = rng or np.random.default_rng(0)
+    grid = TileGrid(markset.width, markset.height, rows=markset.grid_rows, cols=markset.grid_cols)
+
+    def point(label: str) -> np.ndarray | None:
+        return lift_keypoint(label, markset, masks, frame) if label else None
+
+    grasp = point(reply.grasp_keypoint)
+    function = point(reply.function_keypoint)
+    target = point(reply.target_keypoint)
+    anchor = next((p for p in (target, function, grasp) if p is not None), None)
+    pre = post = None
+    if reply.pre_contact_tile or reply.post_contact_tile:
+        if anchor is None:
+            tile = reply.pre_contact_tile or reply.post_contact_tile
+            anchor = _tile_centre_world(grid, tile, frame)
+        direction = np.zeros(3)
+        if (
+            reply.pre_contact_tile
+            and reply.post_contact_tile
+            and reply.pre_contact_tile != reply.post_contact_tile
+        ):
+            delta = _tile_centre_world(grid, reply.post_contact_tile, frame) - _tile_centre_world(
+                grid, reply.pre_contact_tile, frame
+            )
+            delta[2] = 0.0
+            if np.linalg.norm(delta) > 1e-6:
+                direction = delta / np.linalg.norm(delta)
+
+        def waypoint(tile: str, offset: float, height: str) -> np.ndarray | None:
+            if not tile:
+                return None
+            wanted = anchor + offset * direction
+            xyz = _tile_point(grid, tile, wanted, frame, cfg.waypoint_mode, rng)
+            xyz[2] = anchor[2] + (cfg.above_offset if height == "above" else 0.0)
+            return xyz
+
+        pre = waypoint(reply.pre_contact_tile, -cfg.approach_distance, reply.pre_contact_height)
+        post = waypoint(reply.post_contact_tile, cfg.follow_distance, reply.post_contact_height)
+    return Affordance3D(
+        grasp=grasp,
+        function=function,
+        target=target,
+        pre_contact=pre,
+        post_contact=post,
+        target_angle=reply.target_angle,
+        release=release,
+    )
