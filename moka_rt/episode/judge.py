@@ -33,7 +33,7 @@ def _tile_distance(grid: TileGrid, a: str, b: str) -> int:
     bx0, by0, _, _ = grid.box(b)
     col = abs(ax0 - bx0) / (grid.width / grid.cols)
     row = abs(ay0 - by0) / (grid.height / grid.rows)
-    return int(round(max(col, row)))
+    return round(max(col, row))
 
 
 def judge_reply(
