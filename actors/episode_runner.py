@@ -107,6 +107,7 @@ class EpisodeRunner:
         else:
             info = await self.call("sim", "task", msgs.Empty(), msgs.TaskInfo)
         instruction = req.instruction or info.instruction
+        self.task, self.seed = info.task, info.seed
         folder = self._folder(req, info)
         record = EpisodeRecord(
             task=info.task,
@@ -421,6 +422,16 @@ class EpisodeRunner:
             self.holding = ""
             raise StageFailure("execution_failure", "the subtask's success check is false")
         rec.outcome = "success"
+        if self.cfg.examples_dir:
+            self._save_example(index, subtask, marks, answer.text)
+
+    def _save_example(self, index: int, subtask: msgs.PlannedSubtask, marks: msgs.MarksReply,
+                      reply_text: str) -> None:
+        from moka_rt.reasoning.examples import Example, ExampleStore
+
+        ExampleStore(self.cfg.examples_dir).save(Example(
+            image_png=marks.annotated_png, subtask=subtask, reply_text=reply_text,
+            task=self.task, seed=self.seed, subtask_index=index, markset=marks.markset))
 
     async def _judge(
         self,

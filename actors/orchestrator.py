@@ -30,6 +30,9 @@ class OrchestratorConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
     attempts: int = 3
     """Tries per subtask, each with fresh perception."""
     output_dir: str = "runs"
+    examples_dir: str = ""
+    """Save each successful subtask's (annotated image, subtask, reply) here for in-context
+    mode ("" = do not save)."""
     check: Literal["sim", "vlm"] = "sim"
     judge: bool = True
     """In simulation, judge each reply against the ground-truth parts before executing."""

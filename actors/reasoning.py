@@ -32,9 +32,8 @@ class ReasoningConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """Ablation switch: ``false`` asks for the JSON without step-by-step reasoning."""
     mode: Literal["zero-shot", "in-context"] = "zero-shot"
     examples_dir: str = "runs/examples"
+    """In-context mode: the store of successful (image, subtask, reply) examples."""
     num_examples: int = 2
-    exclude_seed: int = -1
-    """In-context mode never uses examples recorded on this seed (the evaluated one)."""
     sim_actor: str = "sim"
     call_timeout_s: float = 15.0
 
@@ -130,7 +129,7 @@ class ReasoningActor(Actor[ReasoningConfig]):
         from moka_rt.reasoning.vlm.base import VLMError
 
         cfg = self.config
-        examples = self._examples() if cfg.mode == "in-context" else []
+        examples = self._examples(req) if cfg.mode == "in-context" else []
         request = motion_request(
             req.subtask,
             req.annotated_png,

@@ -273,6 +273,9 @@ class MotionQuery(Msg):
     intrinsics: list[list[float]]
     extrinsics: list[list[float]]
     table_z: float = 0.0
+    task: str = ""
+    seed: int = -1
+    """The episode's task and seed: in-context examples never come from this seed."""
 
 
 class MotionAnswer(Msg):

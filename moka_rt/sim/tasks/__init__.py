@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from moka_rt.sim.tasks.base import Task
 from moka_rt.sim.tasks.drawer_closing import DrawerClosing
+from moka_rt.sim.tasks.flower_arrangement import FlowerArrangement
 from moka_rt.sim.tasks.fur_removing import FurRemoving
 from moka_rt.sim.tasks.gift_preparation import GiftPreparation
 from moka_rt.sim.tasks.laptop_packing import LaptopPacking
@@ -11,7 +12,6 @@ from moka_rt.sim.tasks.scene_task import TaskError
 from moka_rt.sim.tasks.scissor_handing import ScissorHanding
 from moka_rt.sim.tasks.table_wiping import TableWiping
 from moka_rt.sim.tasks.watch_cleaning import WatchCleaning
-from moka_rt.sim.tasks.flower_arrangement import FlowerArrangement
 
 TASKS: dict[str, type[Task]] = {
     cls.name: cls
@@ -38,9 +38,7 @@ def get_task(name: str) -> type[Task]:
     try:
         return TASKS[name]
     except KeyError:
-        raise UnknownTaskNameError(
-            f"task {name!r} not found; tasks: {', '.join(TASKS)}"
-        ) from None
+        raise UnknownTaskNameError(f"task {name!r} not found; tasks: {', '.join(TASKS)}") from None
 
 
 __all__ = ["TASKS", "Task", "UnknownTaskNameError", "get_task"]

@@ -36,7 +36,7 @@ class Subtask:
 
 @dataclass(frozen=True)
 class TableFrame:
-    """Where the table is: objects are placed on its top inside ``[x_min, x_max] x [y_min, y_max]``."""
+    """Where the table is: objects go on its top inside ``[x_min, x_max] x [y_min, y_max]``."""
 
     top_z: float
     x_min: float

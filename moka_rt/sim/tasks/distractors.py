@@ -17,8 +17,15 @@ def _mug(body: mujoco.MjsBody, rgba: Sequence[float]) -> None:
 
 def _apple(body: mujoco.MjsBody, rgba: Sequence[float]) -> None:
     add_geom(body, "apple/fruit", SPHERE, (0.035,), (0, 0, 0.035), rgba, mass=0.12, grip=True)
-    add_geom(body, "apple/stalk", CYLINDER, (0.003, 0.008), (0, 0, 0.075), (0.35, 0.25, 0.1, 1),
-             mass=0.002)
+    add_geom(
+        body,
+        "apple/stalk",
+        CYLINDER,
+        (0.003, 0.008),
+        (0, 0, 0.075),
+        (0.35, 0.25, 0.1, 1),
+        mass=0.002,
+    )
 
 
 def _book(body: mujoco.MjsBody, rgba: Sequence[float]) -> None:
@@ -26,8 +33,16 @@ def _book(body: mujoco.MjsBody, rgba: Sequence[float]) -> None:
 
 
 def _banana(body: mujoco.MjsBody, rgba: Sequence[float]) -> None:
-    add_geom(body, "banana/fruit", CAPSULE, (0.017,), rgba=rgba, fromto=(-0.06, 0, 0.017, 0.06,
-             0.02, 0.017), mass=0.12, grip=True)
+    add_geom(
+        body,
+        "banana/fruit",
+        CAPSULE,
+        (0.017,),
+        rgba=rgba,
+        fromto=(-0.06, 0, 0.017, 0.06, 0.02, 0.017),
+        mass=0.12,
+        grip=True,
+    )
 
 
 def _can(body: mujoco.MjsBody, rgba: Sequence[float]) -> None:
@@ -35,11 +50,14 @@ def _can(body: mujoco.MjsBody, rgba: Sequence[float]) -> None:
 
 
 def _sponge(body: mujoco.MjsBody, rgba: Sequence[float]) -> None:
-    add_geom(body, "sponge/foam", BOX, (0.045, 0.03, 0.018), (0, 0, 0.018), rgba, mass=0.03,
-             grip=True)
+    add_geom(
+        body, "sponge/foam", BOX, (0.045, 0.03, 0.018), (0, 0, 0.018), rgba, mass=0.03, grip=True
+    )
 
 
-DISTRACTORS: dict[str, tuple[Callable[[mujoco.MjsBody, Sequence[float]], None], tuple[float, ...]]] = {
+DISTRACTORS: dict[
+    str, tuple[Callable[[mujoco.MjsBody, Sequence[float]], None], tuple[float, ...]]
+] = {
     "mug": (_mug, (0.2, 0.45, 0.8, 1.0)),
     "apple": (_apple, (0.8, 0.1, 0.1, 1.0)),
     "book": (_book, (0.3, 0.6, 0.3, 1.0)),
@@ -76,7 +94,9 @@ def add_distractors(
     return tuple(added)
 
 
-def vary_colour(rng: np.random.Generator, rgba: Sequence[float], amount: float = 0.06) -> list[float]:
+def vary_colour(
+    rng: np.random.Generator, rgba: Sequence[float], amount: float = 0.06
+) -> list[float]:
     """``rgba`` with each colour channel moved by up to ``amount`` (alpha kept)."""
     rgb = np.clip(np.asarray(rgba[:3]) + rng.uniform(-amount, amount, size=3), 0.0, 1.0)
     return [*(float(c) for c in rgb), float(rgba[3])]

@@ -82,22 +82,57 @@ class DrawerClosing(SceneTask):
         inner_w, inner_h = width / 2 - WALL - 0.002, (height - 2 * WALL) / 2 - 0.002
         z0 = WALL + 0.001
         front = (0.85, 0.82, 0.75, 1.0)
-        add_geom(drawer, "drawer/front", BOX, (WALL / 2, width / 2 - 0.003, inner_h + 0.004),
-                 (front_x + WALL / 2, 0, z0 + inner_h), front, mass=0.12)
+        add_geom(
+            drawer,
+            "drawer/front",
+            BOX,
+            (WALL / 2, width / 2 - 0.003, inner_h + 0.004),
+            (front_x + WALL / 2, 0, z0 + inner_h),
+            front,
+            mass=0.12,
+        )
         box_depth = depth - 2 * WALL - 0.01
-        add_geom(drawer, "drawer/bottom", BOX, (box_depth / 2, inner_w, 0.003),
-                 (front_x + WALL + box_depth / 2, 0, z0 + 0.003), wood, mass=0.08)
+        add_geom(
+            drawer,
+            "drawer/bottom",
+            BOX,
+            (box_depth / 2, inner_w, 0.003),
+            (front_x + WALL + box_depth / 2, 0, z0 + 0.003),
+            wood,
+            mass=0.08,
+        )
         for side, y in (("l", inner_w - 0.003), ("r", -inner_w + 0.003)):
-            add_geom(drawer, f"drawer/side_{side}", BOX, (box_depth / 2, 0.003, inner_h * 0.6),
-                     (front_x + WALL + box_depth / 2, y, z0 + inner_h * 0.6), wood, mass=0.04)
+            add_geom(
+                drawer,
+                f"drawer/side_{side}",
+                BOX,
+                (box_depth / 2, 0.003, inner_h * 0.6),
+                (front_x + WALL + box_depth / 2, y, z0 + inner_h * 0.6),
+                wood,
+                mass=0.04,
+            )
         handle_z = z0 + inner_h
         handle_x = front_x - HANDLE_REACH + 0.004
         metal = (0.7, 0.7, 0.72, 1.0)
-        add_geom(drawer, "drawer/handle_bar", BOX, (0.004, 0.045, 0.006), (handle_x, 0, handle_z),
-                 metal, mass=0.01)
+        add_geom(
+            drawer,
+            "drawer/handle_bar",
+            BOX,
+            (0.004, 0.045, 0.006),
+            (handle_x, 0, handle_z),
+            metal,
+            mass=0.01,
+        )
         for side, y in (("l", 0.04), ("r", -0.04)):
-            add_geom(drawer, f"drawer/handle_post_{side}", BOX, (HANDLE_REACH / 2, 0.004, 0.004),
-                     (front_x - HANDLE_REACH / 2, y, handle_z), metal, mass=0.005)
+            add_geom(
+                drawer,
+                f"drawer/handle_post_{side}",
+                BOX,
+                (HANDLE_REACH / 2, 0.004, 0.004),
+                (front_x - HANDLE_REACH / 2, y, handle_z),
+                metal,
+                mass=0.005,
+            )
         add_part(drawer, "drawer/handle", (handle_x - 0.004, 0, handle_z))
         add_part(drawer, "drawer/front_face", (front_x, 0, handle_z))
 
@@ -106,7 +141,7 @@ class DrawerClosing(SceneTask):
         return predicates.joint_q(data, "drawer/slide")
 
     def check(self, model: mujoco.MjModel, data: mujoco.MjData, index: int) -> bool:
-        return self.opening(data) < CLOSED_TOLERANCE
+        return bool(self.opening(data) < CLOSED_TOLERANCE)
 
     def _push_axis(self, data: mujoco.MjData) -> np.ndarray:
         """Unit vector along which the drawer closes (world)."""

@@ -1,7 +1,8 @@
 """``flower_arrangement``: take the pink roses out of their holder and put their stems in a vase.
 
-The roses stand upright in a holder, so a top-down grasp holds the stem (below the blooms) and
-the stem hangs straight down, ready to go into the vase opening.
+The roses stand upright in a holder, so a top-down grasp holds the stem and the stem hangs
+straight down, ready to go into the vase opening. The grasp is just below the bloom: the bloom
+(2.2 cm) sits between the closed fingers' bodies, under the hand, which a bigger head would hit.
 """
 
 from __future__ import annotations
@@ -28,9 +29,11 @@ from moka_rt.sim.tasks.scene_task import SceneTask
 
 STEM_RADIUS = 0.005
 STEM_LENGTH = 0.2
-BLOOM_RADIUS = 0.016
-GRASP_BELOW_BLOOM = 0.06
-"""The stem is grasped this far (m) below the blooms: fingers and hand stay clear of them."""
+BLOOM_RADIUS = 0.011
+"""Bloom radius (m): fits between the finger bodies (2.6 cm apart on a 1 cm stem)."""
+GRASP_BELOW_TOP = 0.02
+"""The stem is grasped this far (m) below its top: the pads end below the bloom and the hand's
+underside (4.7 cm above the fingertip centre) stays above it."""
 HOLDER_HALF = (0.03, 0.03, 0.025)
 """Rose holder block half extents (m); the stem stands in a hole through its middle."""
 HOLE_HALF = 0.007
@@ -41,8 +44,8 @@ VASE_HEIGHT = 0.12
 VASE_SEGMENTS = 12
 INSERTED = 0.01
 """The stem end must be this far (m) below the rim, inside the opening radius."""
-INSERT_DEPTH = 0.06
-"""The scripted stem end goes this far (m) below the rim before the release."""
+INSERT_DEPTH = 0.1
+"""The stem end goes this far (m) below the rim, to just above the vase floor, before release."""
 
 
 class FlowerArrangement(SceneTask):
@@ -66,8 +69,9 @@ class FlowerArrangement(SceneTask):
 
     def build_scene(self, spec: mujoco.MjSpec, rng: np.random.Generator) -> Sequence[str]:
         top = self.table.top_z
-        holder_xy = self.layout.xy(-0.09 + rng.uniform(-0.02, 0.02),
-                                   -0.12 + rng.uniform(-0.03, 0.03))
+        holder_xy = self.layout.xy(
+            -0.09 + rng.uniform(-0.02, 0.02), -0.12 + rng.uniform(-0.03, 0.03)
+        )
         holder_yaw = float(rng.uniform(-0.4, 0.4))
         self._build_holder(spec, holder_xy, holder_yaw, top)
         self._build_roses(spec, holder_xy, float(rng.uniform(-np.pi, np.pi)), top, rng)
@@ -90,24 +94,50 @@ class FlowerArrangement(SceneTask):
             add_geom(holder, f"holder/wall_{name}", BOX, half, pos, green)
 
     def _build_roses(
-        self, spec: mujoco.MjSpec, xy: np.ndarray, yaw: float, top: float,
+        self,
+        spec: mujoco.MjSpec,
+        xy: np.ndarray,
+        yaw: float,
+        top: float,
         rng: np.random.Generator,
     ) -> None:
         # Body origin at the stem end, standing on the holder's floor.
         roses = add_object(spec, "roses", (*xy, top + 0.006), yaw)
         stem_top = STEM_LENGTH
-        add_geom(roses, "roses/stem", CAPSULE, (STEM_RADIUS,), rgba=(0.2, 0.5, 0.2, 1.0),
-                 mass=0.015, grip=True,
-                 fromto=(0, 0, STEM_RADIUS, 0, 0, stem_top))
+        add_geom(
+            roses,
+            "roses/stem",
+            CAPSULE,
+            (STEM_RADIUS,),
+            rgba=(0.2, 0.5, 0.2, 1.0),
+            mass=0.015,
+            grip=True,
+            fromto=(0, 0, STEM_RADIUS, 0, 0, stem_top),
+        )
         pink = vary_colour(rng, (0.95, 0.5, 0.65, 1.0))
-        bloom_z = stem_top + BLOOM_RADIUS * 0.8
-        for i, angle in enumerate((0.0, 2.1, 4.2)):
-            offset = 0.011 * np.array([np.cos(angle), np.sin(angle)])
-            add_geom(roses, f"roses/bloom_{i}", SPHERE, (BLOOM_RADIUS,),
-                     (offset[0], offset[1], bloom_z + 0.004 * i), pink, mass=0.004)
-        add_geom(roses, "roses/leaf", BOX, (0.015, 0.002, 0.006), (0.014, 0, stem_top * 0.7),
-                 (0.25, 0.6, 0.25, 1.0), mass=0.001, quat=axis_quat((0, 1, 0), 0.6))
-        grasp_z = stem_top - GRASP_BELOW_BLOOM
+        bloom_z = stem_top + 0.008
+        add_geom(roses, "roses/bloom", SPHERE, (BLOOM_RADIUS,), (0, 0, bloom_z), pink, mass=0.004)
+        add_geom(
+            roses,
+            "roses/bud",
+            SPHERE,
+            (0.006,),
+            (0.0, 0.0, bloom_z + 0.009),
+            (0.9, 0.4, 0.55, 1.0),
+            mass=0.001,
+        )
+        # A leaf low on the stem, clear of the fingers at the grasp height.
+        add_geom(
+            roses,
+            "roses/leaf",
+            BOX,
+            (0.012, 0.002, 0.005),
+            (0.012, 0, stem_top * 0.45),
+            (0.25, 0.6, 0.25, 1.0),
+            mass=0.001,
+            quat=axis_quat((0, 1, 0), 0.6),
+        )
+        grasp_z = stem_top - GRASP_BELOW_TOP
         add_part(roses, "roses/stem", (0, 0, grasp_z))
         add_part(roses, "roses/stem_end", (0, 0, 0))
         add_part(roses, "roses/blooms", (0, 0, bloom_z))
@@ -123,16 +153,22 @@ class FlowerArrangement(SceneTask):
         half_chord = radius * np.tan(np.pi / VASE_SEGMENTS) + wall / 2
         for i in range(VASE_SEGMENTS):
             angle = 2 * np.pi * i / VASE_SEGMENTS
-            add_geom(vase, f"vase/wall_{i}", BOX, (wall / 2, half_chord, VASE_HEIGHT / 2),
-                     (radius * np.cos(angle), radius * np.sin(angle), VASE_HEIGHT / 2), glaze,
-                     quat=axis_quat((0, 0, 1), angle))
+            add_geom(
+                vase,
+                f"vase/wall_{i}",
+                BOX,
+                (wall / 2, half_chord, VASE_HEIGHT / 2),
+                (radius * np.cos(angle), radius * np.sin(angle), VASE_HEIGHT / 2),
+                glaze,
+                quat=axis_quat((0, 0, 1), angle),
+            )
         add_part(vase, "vase/opening", (0, 0, VASE_HEIGHT))
 
     def check(self, model: mujoco.MjModel, data: mujoco.MjData, index: int) -> bool:
         end = predicates.site_pos(data, "roses/stem_end")
         opening = predicates.site_pos(data, "vase/opening")
         inside = float(np.linalg.norm((end - opening)[:2])) < VASE_RADIUS
-        return inside and end[2] < opening[2] - INSERTED
+        return bool(inside and end[2] < opening[2] - INSERTED)
 
     def ground_truth(
         self, model: mujoco.MjModel, data: mujoco.MjData, index: int

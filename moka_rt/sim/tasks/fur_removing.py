@@ -12,7 +12,6 @@ from moka_rt.sim.tasks.base import EEWaypoint, GroundTruthAffordance, Subtask
 from moka_rt.sim.tasks.distractors import vary_colour
 from moka_rt.sim.tasks.objects import (
     BOX,
-    CAPSULE,
     CYLINDER,
     add_geom,
     add_object,
@@ -31,8 +30,10 @@ ROLLER_SITE_HEIGHT = 0.003
 """The roller's function point sits this far (m) above its lowest line."""
 SWEATER_HALF = (0.1, 0.09, 0.003)
 """Sweater patch half extents (m)."""
-FUR_RADIUS = 0.004
 FUR_HALF_LENGTH = 0.01
+FUR_HALF_WIDTH = 0.005
+FUR_HALF_HEIGHT = 0.0035
+"""Fur tuft half extents (m)."""
 LIFTED = 0.03
 """The remover counts as lifted in hand this far (m) above the table (and touching the robot)."""
 SWEEP_RUN_UP = 0.05
@@ -68,17 +69,31 @@ class FurRemoving(SceneTask):
 
     def build_scene(self, spec: mujoco.MjSpec, rng: np.random.Generator) -> Sequence[str]:
         top = self.table.top_z
-        roller_xy = self.layout.xy(-0.08 + rng.uniform(-0.02, 0.02),
-                                   -0.14 + rng.uniform(-0.02, 0.02))
+        roller_xy = self.layout.xy(
+            -0.08 + rng.uniform(-0.02, 0.02), -0.14 + rng.uniform(-0.02, 0.02)
+        )
         self._build_roller(spec, roller_xy, float(np.pi + rng.uniform(-0.3, 0.3)), top, rng)
-        sweater_xy = self.layout.xy(0.08 + rng.uniform(-0.02, 0.02),
-                                    0.06 + rng.uniform(-0.02, 0.02))
+        sweater_xy = self.layout.xy(
+            0.08 + rng.uniform(-0.02, 0.02), 0.06 + rng.uniform(-0.02, 0.02)
+        )
         sweater_yaw = float(rng.uniform(-0.15, 0.15))
         sweater = add_object(spec, "sweater", (*sweater_xy, top), sweater_yaw, free=False)
-        add_geom(sweater, "sweater/knit", BOX, SWEATER_HALF, (0, 0, SWEATER_HALF[2]),
-                 vary_colour(rng, (0.3, 0.35, 0.6, 1.0), 0.1), friction=(0.6, 0.005, 0.0001))
-        sweater.add_site(name="sweater/patch", type=BOX, pos=[0, 0, SWEATER_HALF[2]],
-                         size=list(SWEATER_HALF), group=4)
+        add_geom(
+            sweater,
+            "sweater/knit",
+            BOX,
+            SWEATER_HALF,
+            (0, 0, SWEATER_HALF[2]),
+            vary_colour(rng, (0.3, 0.35, 0.6, 1.0), 0.1),
+            friction=(0.6, 0.005, 0.0001),
+        )
+        sweater.add_site(
+            name="sweater/patch",
+            type=BOX,
+            pos=[0, 0, SWEATER_HALF[2]],
+            size=list(SWEATER_HALF),
+            group=4,
+        )
         fur = []
         count = int(rng.integers(3, 5))
         for i in range(count):
@@ -86,33 +101,75 @@ class FurRemoving(SceneTask):
             c, s = np.cos(sweater_yaw), np.sin(sweater_yaw)
             xy = sweater_xy + np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
             name = f"fur_{i}"
-            body = add_object(spec, name, (*xy, top + 2 * SWEATER_HALF[2]),
-                              float(rng.uniform(-np.pi, np.pi)))
-            add_geom(body, f"{name}/tuft", CAPSULE, (FUR_RADIUS,), mass=0.001,
-                     rgba=vary_colour(rng, (0.85, 0.8, 0.7, 1.0)),
-                     fromto=(-FUR_HALF_LENGTH, 0, FUR_RADIUS, FUR_HALF_LENGTH, 0, FUR_RADIUS),
-                     friction=(0.5, 0.005, 0.0001))
+            body = add_object(
+                spec, name, (*xy, top + 2 * SWEATER_HALF[2]), float(rng.uniform(-np.pi, np.pi))
+            )
+            # Flat tufts (boxes): round pieces would roll off the sweater on their own.
+            add_geom(
+                body,
+                f"{name}/tuft",
+                BOX,
+                (FUR_HALF_LENGTH, FUR_HALF_WIDTH, FUR_HALF_HEIGHT),
+                (0, 0, FUR_HALF_HEIGHT),
+                vary_colour(rng, (0.85, 0.8, 0.7, 1.0)),
+                mass=0.001,
+                friction=(0.5, 0.005, 0.0001),
+            )
             fur.append(name)
         self.object_groups = {"fur": tuple(fur)}
         return ("lint_roller", "sweater", *fur)
 
     def _build_roller(
-        self, spec: mujoco.MjSpec, xy: np.ndarray, yaw: float, top: float,
+        self,
+        spec: mujoco.MjSpec,
+        xy: np.ndarray,
+        yaw: float,
+        top: float,
         rng: np.random.Generator,
     ) -> None:
         body = add_object(spec, "lint_roller", (*xy, top), yaw)
-        add_geom(body, "lint_roller/roll", CYLINDER, (ROLLER_RADIUS, ROLLER_HALF_LENGTH),
-                 (0, 0, ROLLER_RADIUS), (0.95, 0.95, 0.92, 1.0), mass=0.04,
-                 quat=axis_quat((1, 0, 0), np.pi / 2), friction=(0.8, 0.01, 0.0001))
-        hx, hy, hz = HANDLE_HALF
+        add_geom(
+            body,
+            "lint_roller/roll",
+            CYLINDER,
+            (ROLLER_RADIUS, ROLLER_HALF_LENGTH),
+            (0, 0, ROLLER_RADIUS),
+            (0.95, 0.95, 0.92, 1.0),
+            mass=0.04,
+            quat=axis_quat((1, 0, 0), np.pi / 2),
+            friction=(0.8, 0.01, 0.0001),
+        )
+        hx, _, hz = HANDLE_HALF
         handle_x = -(ROLLER_RADIUS + 0.004 + hx)
-        add_geom(body, "lint_roller/handle", BOX, HANDLE_HALF, (handle_x, 0, ROLLER_RADIUS),
-                 vary_colour(rng, (0.8, 0.2, 0.3, 1.0)), mass=0.03, grip=True)
-        add_geom(body, "lint_roller/neck", BOX, (0.006, 0.008, 0.008),
-                 (-ROLLER_RADIUS + 0.002, 0, ROLLER_RADIUS), (0.3, 0.3, 0.3, 1.0), mass=0.005)
+        add_geom(
+            body,
+            "lint_roller/handle",
+            BOX,
+            HANDLE_HALF,
+            (handle_x, 0, ROLLER_RADIUS),
+            vary_colour(rng, (0.8, 0.2, 0.3, 1.0)),
+            mass=0.03,
+            grip=True,
+        )
+        add_geom(
+            body,
+            "lint_roller/neck",
+            BOX,
+            (0.006, 0.008, 0.008),
+            (-ROLLER_RADIUS + 0.002, 0, ROLLER_RADIUS),
+            (0.3, 0.3, 0.3, 1.0),
+            mass=0.005,
+        )
         foot_half = (ROLLER_RADIUS - hz) / 2
-        add_geom(body, "lint_roller/foot", BOX, (0.008, 0.008, foot_half),
-                 (handle_x - hx + 0.008, 0, foot_half), (0.3, 0.3, 0.3, 1.0), mass=0.005)
+        add_geom(
+            body,
+            "lint_roller/foot",
+            BOX,
+            (0.008, 0.008, foot_half),
+            (handle_x - hx + 0.008, 0, foot_half),
+            (0.3, 0.3, 0.3, 1.0),
+            mass=0.005,
+        )
         add_part(body, "lint_roller/handle", (handle_x - 0.01, 0, ROLLER_RADIUS))
         add_part(body, "lint_roller/roller", (0, 0, ROLLER_SITE_HEIGHT))
 
@@ -126,7 +183,7 @@ class FurRemoving(SceneTask):
             )
             for n in fur
         )
-        return off > len(fur) / 2
+        return bool(off > len(fur) / 2)
 
     def _sweep(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pre-contact, target and post-contact of the roller's function point: toward -y."""
@@ -190,8 +247,9 @@ class FurRemoving(SceneTask):
         heading = float(np.arctan2(direction[1], direction[0]))
         path = [gt.pre_contact, gt.target, gt.post_contact]
         if held:
-            return held_tool_solution(data, "lint_roller", "lint_roller/roller", heading, path,
-                                      release=False)
+            return held_tool_solution(
+                data, "lint_roller", "lint_roller/roller", heading, path, release=False
+            )
         return tool_solution(
             gt.grasp,
             gt.function,

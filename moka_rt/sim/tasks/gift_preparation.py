@@ -39,18 +39,36 @@ PERFUME_GRASP_Z = 0.06
 def add_filler(spec: mujoco.MjSpec, xy: np.ndarray, yaw: float, top_z: float, rgba: list) -> None:
     """A golden shred bundle: a core capsule with strands on damped, springy ball joints."""
     core = add_object(spec, "filler", (*xy, top_z), yaw)
-    add_geom(core, "filler/core", CAPSULE, (CORE_RADIUS,), rgba=rgba, mass=0.012, grip=True,
-             fromto=(-0.016, 0, CORE_RADIUS, 0.016, 0, CORE_RADIUS))
+    add_geom(
+        core,
+        "filler/core",
+        CAPSULE,
+        (CORE_RADIUS,),
+        rgba=rgba,
+        mass=0.012,
+        grip=True,
+        fromto=(-0.016, 0, CORE_RADIUS, 0.016, 0, CORE_RADIUS),
+    )
     for i, angle in enumerate(STRAND_ANGLES):
         direction = np.array([np.cos(angle), np.sin(angle), 0.0])
         root = direction * (CORE_RADIUS + 0.012)
-        strand = core.add_body(name=f"filler_strand_{i}", pos=[root[0], root[1], 0.006],
-                               quat=axis_quat((0, 0, 1), angle))
+        strand = core.add_body(
+            name=f"filler_strand_{i}",
+            pos=[root[0], root[1], 0.006],
+            quat=axis_quat((0, 0, 1), angle),
+        )
         joint = strand.add_joint(name=f"filler/strand_{i}", type=mujoco.mjtJoint.mjJNT_BALL)
         joint.stiffness = [0.002, 0, 0]
         joint.damping = [0.001, 0, 0]
-        add_geom(strand, f"filler/strand_{i}", CAPSULE, (0.005,), rgba=rgba, mass=0.003,
-                 fromto=(0.005, 0, 0, 0.045, 0, 0))
+        add_geom(
+            strand,
+            f"filler/strand_{i}",
+            CAPSULE,
+            (0.005,),
+            rgba=rgba,
+            mass=0.003,
+            fromto=(0.005, 0, 0, 0.045, 0, 0),
+        )
     add_part(core, "filler/core", (0, 0, CORE_RADIUS))
     add_part(core, "filler/bottom", (0, 0, 0))
 
@@ -58,12 +76,26 @@ def add_filler(spec: mujoco.MjSpec, xy: np.ndarray, yaw: float, top_z: float, rg
 def add_perfume(spec: mujoco.MjSpec, xy: np.ndarray, yaw: float, top_z: float, rgba: list) -> None:
     """A square perfume bottle with a neck and a cap."""
     body = add_object(spec, "perfume", (*xy, top_z), yaw)
-    hx, hy, hz = PERFUME_HALF
+    hz = PERFUME_HALF[2]
     add_geom(body, "perfume/bottle", BOX, PERFUME_HALF, (0, 0, hz), rgba, mass=0.1, grip=True)
-    add_geom(body, "perfume/neck", CYLINDER, (0.007, 0.005), (0, 0, 2 * hz + 0.005),
-             (0.8, 0.8, 0.82, 1.0), mass=0.005)
-    add_geom(body, "perfume/cap", BOX, (0.011, 0.011, 0.009), (0, 0, 2 * hz + 0.019),
-             (0.85, 0.7, 0.3, 1.0), mass=0.01)
+    add_geom(
+        body,
+        "perfume/neck",
+        CYLINDER,
+        (0.007, 0.005),
+        (0, 0, 2 * hz + 0.005),
+        (0.8, 0.8, 0.82, 1.0),
+        mass=0.005,
+    )
+    add_geom(
+        body,
+        "perfume/cap",
+        BOX,
+        (0.011, 0.011, 0.009),
+        (0, 0, 2 * hz + 0.019),
+        (0.85, 0.7, 0.3, 1.0),
+        mass=0.01,
+    )
     add_part(body, "perfume/bottle", (0, 0, PERFUME_GRASP_Z))
     add_part(body, "perfume/bottom", (0, 0, 0))
 
@@ -94,17 +126,34 @@ class GiftPreparation(SceneTask):
 
     def build_scene(self, spec: mujoco.MjSpec, rng: np.random.Generator) -> Sequence[str]:
         top = self.table.top_z
-        add_filler(spec, self.layout.xy(-0.11 + rng.uniform(-0.02, 0.02),
-                                        -0.12 + rng.uniform(-0.03, 0.03)),
-                   float(rng.uniform(-0.4, 0.4)), top, vary_colour(rng, (0.9, 0.75, 0.2, 1.0)))
-        add_perfume(spec, self.layout.xy(-0.12 + rng.uniform(-0.02, 0.02),
-                                         0.06 + rng.uniform(-0.03, 0.03)),
-                    float(rng.uniform(-0.5, 0.5)), top, vary_colour(rng, (0.85, 0.4, 0.6, 1.0)))
-        gift = add_object(spec, "gift_box", (*self.layout.xy(0.09 + rng.uniform(-0.02, 0.02),
-                                                             0.1 + rng.uniform(-0.03, 0.03)),
-                                             top), float(rng.uniform(-0.2, 0.2)))
-        add_open_box(gift, "gift_box", BOX_INNER, BOX_DEPTH,
-                     vary_colour(rng, (0.75, 0.15, 0.2, 1.0)), mass=0.4)
+        add_filler(
+            spec,
+            self.layout.xy(-0.11 + rng.uniform(-0.02, 0.02), -0.12 + rng.uniform(-0.03, 0.03)),
+            float(rng.uniform(-0.4, 0.4)),
+            top,
+            vary_colour(rng, (0.9, 0.75, 0.2, 1.0)),
+        )
+        add_perfume(
+            spec,
+            self.layout.xy(-0.12 + rng.uniform(-0.02, 0.02), 0.06 + rng.uniform(-0.03, 0.03)),
+            float(rng.uniform(-0.5, 0.5)),
+            top,
+            vary_colour(rng, (0.85, 0.4, 0.6, 1.0)),
+        )
+        gift = add_object(
+            spec,
+            "gift_box",
+            (*self.layout.xy(0.09 + rng.uniform(-0.02, 0.02), 0.1 + rng.uniform(-0.03, 0.03)), top),
+            float(rng.uniform(-0.2, 0.2)),
+        )
+        add_open_box(
+            gift,
+            "gift_box",
+            BOX_INNER,
+            BOX_DEPTH,
+            vary_colour(rng, (0.75, 0.15, 0.2, 1.0)),
+            mass=0.4,
+        )
         return ("filler", "perfume", "gift_box")
 
     def _inside(self, model: mujoco.MjModel, data: mujoco.MjData, body: str) -> bool:

@@ -78,62 +78,130 @@ class LaptopPacking(SceneTask):
     def _build_base(self, laptop: mujoco.MjsBody, shell: list) -> None:
         dx, dy, dz = BASE[0] / 2, BASE[1] / 2, BASE[2] / 2
         # The right-hand strip (-y) that holds the port is built around a slot.
-        add_geom(laptop, "laptop/base", BOX, (dx, dy - PORT_DEPTH / 2, dz),
-                 (0, PORT_DEPTH / 2, dz), shell)
-        add_geom(laptop, "laptop/keyboard", BOX, (dx * 0.8, dy * 0.8, 0.0005),
-                 (-0.01, 0, 2 * dz + 0.0005), (0.15, 0.15, 0.17, 1.0))
+        add_geom(
+            laptop,
+            "laptop/base",
+            BOX,
+            (dx, dy - PORT_DEPTH / 2, dz),
+            (0, PORT_DEPTH / 2, dz),
+            shell,
+        )
+        add_geom(
+            laptop,
+            "laptop/keyboard",
+            BOX,
+            (dx * 0.8, dy * 0.8, 0.0005),
+            (-0.01, 0, 2 * dz + 0.0005),
+            (0.15, 0.15, 0.17, 1.0),
+        )
         sx, sz = SLOT_HALF
         strip_y = -dy + PORT_DEPTH / 2
         bottom = SLOT_Z - sz
         top = 2 * dz - (SLOT_Z + sz)
-        add_geom(laptop, "laptop/port_floor", BOX, (dx, PORT_DEPTH / 2, bottom / 2),
-                 (0, strip_y, bottom / 2), shell)
-        add_geom(laptop, "laptop/port_roof", BOX, (dx, PORT_DEPTH / 2, top / 2),
-                 (0, strip_y, 2 * dz - top / 2), shell)
+        add_geom(
+            laptop,
+            "laptop/port_floor",
+            BOX,
+            (dx, PORT_DEPTH / 2, bottom / 2),
+            (0, strip_y, bottom / 2),
+            shell,
+        )
+        add_geom(
+            laptop,
+            "laptop/port_roof",
+            BOX,
+            (dx, PORT_DEPTH / 2, top / 2),
+            (0, strip_y, 2 * dz - top / 2),
+            shell,
+        )
         back_len = dx - (PORT_X + sx)
         front_len = (PORT_X - sx) + dx
-        add_geom(laptop, "laptop/port_back", BOX, (back_len / 2, PORT_DEPTH / 2, sz),
-                 (dx - back_len / 2, strip_y, SLOT_Z), shell)
-        add_geom(laptop, "laptop/port_front", BOX, (front_len / 2, PORT_DEPTH / 2, sz),
-                 (-dx + front_len / 2, strip_y, SLOT_Z), shell)
+        add_geom(
+            laptop,
+            "laptop/port_back",
+            BOX,
+            (back_len / 2, PORT_DEPTH / 2, sz),
+            (dx - back_len / 2, strip_y, SLOT_Z),
+            shell,
+        )
+        add_geom(
+            laptop,
+            "laptop/port_front",
+            BOX,
+            (front_len / 2, PORT_DEPTH / 2, sz),
+            (-dx + front_len / 2, strip_y, SLOT_Z),
+            shell,
+        )
         add_part(laptop, "laptop/port", (PORT_X, -dy, SLOT_Z))
 
     def _build_lid(self, laptop: mujoco.MjsBody, shell: list) -> None:
         dx = BASE[0] / 2
         # Body frame at the hinge in the open pose; ``ref`` makes q the angle from closed.
-        lid = laptop.add_body(name="laptop_lid", pos=[dx, 0, BASE[2]],
-                              quat=axis_quat((0, 1, 0), LID_OPEN))
-        hinge = lid.add_joint(name="laptop/hinge", type=mujoco.mjtJoint.mjJNT_HINGE,
-                              axis=[0, 1, 0])
+        lid = laptop.add_body(
+            name="laptop_lid", pos=[dx, 0, BASE[2]], quat=axis_quat((0, 1, 0), LID_OPEN)
+        )
+        hinge = lid.add_joint(name="laptop/hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0])
         hinge.range = [0, np.deg2rad(115.0)]
         hinge.ref = LID_OPEN
         hinge.damping = [0.05, 0, 0]
         hinge.frictionloss = 0.12
-        add_geom(lid, "laptop/lid", BOX, (dx, BASE[1] / 2, LID_THICKNESS / 2),
-                 (-dx, 0, LID_THICKNESS / 2), shell, mass=0.3)
-        add_geom(lid, "laptop/screen", BOX, (dx * 0.9, BASE[1] / 2 * 0.9, 0.0005),
-                 (-dx, 0, -0.0005), (0.1, 0.12, 0.2, 1.0), mass=0.005)
+        add_geom(
+            lid,
+            "laptop/lid",
+            BOX,
+            (dx, BASE[1] / 2, LID_THICKNESS / 2),
+            (-dx, 0, LID_THICKNESS / 2),
+            shell,
+            mass=0.3,
+        )
+        add_geom(
+            lid,
+            "laptop/screen",
+            BOX,
+            (dx * 0.9, BASE[1] / 2 * 0.9, 0.0005),
+            (-dx, 0, -0.0005),
+            (0.1, 0.12, 0.2, 1.0),
+            mass=0.005,
+        )
         add_part(lid, "laptop/lid_edge", (-2 * dx, 0, LID_THICKNESS / 2))
         add_part(lid, "laptop/hinge", (0, 0, 0))
 
     def _build_plug(
-        self, spec: mujoco.MjSpec, xy: np.ndarray, yaw: float, top: float,
+        self,
+        spec: mujoco.MjSpec,
+        xy: np.ndarray,
+        yaw: float,
+        top: float,
         rng: np.random.Generator,
     ) -> None:
         # Plug frame: +y into the port. Its head touches the laptop's side when plugged in.
         dy = BASE[1] / 2
         c, s = np.cos(yaw), np.sin(yaw)
-        hx, hy, hz = HEAD_HALF
+        _, hy, hz = HEAD_HALF
         local = np.array([PORT_X, -dy - hy])
         pos = xy + np.array([c * local[0] - s * local[1], s * local[0] + c * local[1]])
         plug = add_object(spec, "plug", (*pos, top), yaw)
         black = vary_colour(rng, (0.12, 0.12, 0.13, 1.0), 0.04)
         add_geom(plug, "plug/head", BOX, HEAD_HALF, (0, 0, hz), black, mass=0.025, grip=True)
         sx, sz = SLOT_HALF
-        add_geom(plug, "plug/tip", BOX, (sx - 0.001, PORT_DEPTH / 2, sz - 0.001),
-                 (0, hy + PORT_DEPTH / 2, SLOT_Z), (0.75, 0.75, 0.7, 1.0), mass=0.003)
-        add_geom(plug, "plug/cable", CAPSULE, (0.004,), rgba=black, mass=0.01,
-                 fromto=(0, -hy, 0.004, 0, -hy - 0.1, 0.004))
+        add_geom(
+            plug,
+            "plug/tip",
+            BOX,
+            (sx - 0.001, PORT_DEPTH / 2, sz - 0.001),
+            (0, hy + PORT_DEPTH / 2, SLOT_Z),
+            (0.75, 0.75, 0.7, 1.0),
+            mass=0.003,
+        )
+        add_geom(
+            plug,
+            "plug/cable",
+            CAPSULE,
+            (0.004,),
+            rgba=black,
+            mass=0.01,
+            fromto=(0, -hy, 0.004, 0, -hy - 0.1, 0.004),
+        )
         add_part(plug, "plug/head", (0, 0, hz + 0.002))
         add_part(plug, "plug/tip", (0, hy + PORT_DEPTH, SLOT_Z))
 
@@ -144,8 +212,8 @@ class LaptopPacking(SceneTask):
     def check(self, model: mujoco.MjModel, data: mujoco.MjData, index: int) -> bool:
         if index == 0:
             tip = predicates.site_pos(data, "plug/tip")
-            return float(np.linalg.norm(tip - predicates.site_pos(data, "laptop/port"))) > UNPLUGGED
-        return self.lid_angle(data) < LID_CLOSED
+            return bool(np.linalg.norm(tip - predicates.site_pos(data, "laptop/port")) > UNPLUGGED)
+        return bool(self.lid_angle(data) < LID_CLOSED)
 
     def _axes(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """The laptop's forward (+x, toward the hinge) and port-outward (-y) world directions."""

@@ -18,7 +18,8 @@ CLOSED = 0.0
 APPROACH = 0.10
 """Height above a grasp or contact point from which the fingertip descends (m)."""
 FINGER_CLEARANCE = 0.0125
-"""Lowest fingertip-centre height above the table (m): the pads reach 9 mm below it, the world clips the TCP at 12 mm."""
+"""Lowest fingertip-centre height above the table (m): the pads reach 9 mm below it and the
+world clips the fingertip at 12 mm."""
 CLOSE_SETTLE_S = 0.6
 """Time to hold still while the fingers close or open (s)."""
 FINE_SPEED = 0.08

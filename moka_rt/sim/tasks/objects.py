@@ -113,8 +113,15 @@ def add_open_box(
     """
     lx, ly = inner[0] / 2, inner[1] / 2
     parts = 5
-    add_geom(body, f"{prefix}/floor", BOX, (lx + wall, ly + wall, floor / 2), (0, 0, floor / 2), rgba,
-             mass=mass / parts)
+    add_geom(
+        body,
+        f"{prefix}/floor",
+        BOX,
+        (lx + wall, ly + wall, floor / 2),
+        (0, 0, floor / 2),
+        rgba,
+        mass=mass / parts,
+    )
     hz = depth / 2
     z = floor + hz
     walls = {

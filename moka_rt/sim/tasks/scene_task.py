@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 
 from moka_rt.sim.tasks import predicates
-from moka_rt.sim.tasks.base import Task, TableFrame
+from moka_rt.sim.tasks.base import TableFrame, Task
 from moka_rt.sim.tasks.distractors import add_distractors
 
 TABLE_MARGIN = 0.03

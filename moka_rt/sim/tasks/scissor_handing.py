@@ -71,8 +71,13 @@ class ScissorHanding(SceneTask):
         xy = self.layout.xy(-0.08 + rng.uniform(-0.02, 0.02), -0.1 + rng.uniform(-0.03, 0.03))
         self._build_scissors(spec, xy, float(rng.uniform(-0.4, 0.4)), top, rng)
         zone_xy = self.layout.xy(0.05 + rng.uniform(-0.02, 0.02), 0.25)
-        zone = add_zone(spec, "person_hand", (*zone_xy, top), (ZONE_HALF[0], ZONE_HALF[1],
-                        ZONE_HALF[2]), (0.95, 0.8, 0.65, 0.5))
+        zone = add_zone(
+            spec,
+            "person_hand",
+            (*zone_xy, top),
+            (ZONE_HALF[0], ZONE_HALF[1], ZONE_HALF[2]),
+            (0.95, 0.8, 0.65, 0.5),
+        )
         zone.first_site().name = "person_hand_zone"
         zone.first_site().pos = [0, 0, ZONE_LIFT + ZONE_HALF[2]]
         skin = vary_colour(rng, (0.9, 0.72, 0.6, 1.0))
@@ -89,24 +94,57 @@ class ScissorHanding(SceneTask):
         return ("scissors", "person_hand")
 
     def _build_scissors(
-        self, spec: mujoco.MjSpec, xy: np.ndarray, yaw: float, top: float,
+        self,
+        spec: mujoco.MjSpec,
+        xy: np.ndarray,
+        yaw: float,
+        top: float,
         rng: np.random.Generator,
     ) -> None:
         body = add_object(spec, "scissors", (*xy, top), yaw)
         steel = (0.78, 0.8, 0.84, 1.0)
         h = THICKNESS / 2
         for side, angle in (("a", 0.04), ("b", -0.04)):
-            add_geom(body, f"scissors/blade_{side}", BOX, (BLADE_LENGTH / 2, 0.006, h / 2),
-                     (BLADE_LENGTH / 2, 0, h / 2 + (h if side == "a" else 0)), steel,
-                     mass=0.012, quat=yaw_quat(angle), grip=True)
-        add_geom(body, "scissors/pivot", CYLINDER, (0.007, h), (0, 0, h), (0.4, 0.4, 0.42, 1.0),
-                 mass=0.004)
+            add_geom(
+                body,
+                f"scissors/blade_{side}",
+                BOX,
+                (BLADE_LENGTH / 2, 0.006, h / 2),
+                (BLADE_LENGTH / 2, 0, h / 2 + (h if side == "a" else 0)),
+                steel,
+                mass=0.012,
+                quat=yaw_quat(angle),
+                grip=True,
+            )
+        add_geom(
+            body,
+            "scissors/pivot",
+            CYLINDER,
+            (0.007, h),
+            (0, 0, h),
+            (0.4, 0.4, 0.42, 1.0),
+            mass=0.004,
+        )
         plastic = vary_colour(rng, (0.9, 0.45, 0.1, 1.0))
         for side, y in (("a", 0.018), ("b", -0.018)):
-            add_geom(body, f"scissors/handle_{side}", CYLINDER, (0.016, h * 0.8),
-                     (HANDLE_X, y, h * 0.8), plastic, mass=0.01)
-            add_geom(body, f"scissors/shank_{side}", BOX, (0.012, 0.004, h * 0.7),
-                     (-0.016, y * 0.5, h * 0.7), plastic, mass=0.003)
+            add_geom(
+                body,
+                f"scissors/handle_{side}",
+                CYLINDER,
+                (0.016, h * 0.8),
+                (HANDLE_X, y, h * 0.8),
+                plastic,
+                mass=0.01,
+            )
+            add_geom(
+                body,
+                f"scissors/shank_{side}",
+                BOX,
+                (0.012, 0.004, h * 0.7),
+                (-0.016, y * 0.5, h * 0.7),
+                plastic,
+                mass=0.003,
+            )
         add_part(body, "scissors/blades", (GRASP_X, 0, h))
         add_part(body, "scissors/handles", (HANDLE_X, 0, h))
         add_part(body, "scissors/pivot", (0, 0, h))
@@ -123,14 +161,15 @@ class ScissorHanding(SceneTask):
                 return False
             pivot = predicates.site_pos(data, "scissors/pivot")
             axis = predicates.body_axis(data, "scissors", 0)
-            points = predicates.robot_contact_points(model, data, "scissors",
-                                                     self.own_bodies(model))
+            points = predicates.robot_contact_points(
+                model, data, "scissors", self.own_bodies(model)
+            )
             return all((p - pivot) @ axis > BLADE_SIDE for p in points)
         handles = predicates.site_pos(data, "scissors/handles")
         axis = predicates.body_axis(data, "scissors", 0)
         axis[2] = 0.0
         aligned = axis @ self._away_from_person(data) > HANDOVER_ALIGN * np.linalg.norm(axis)
-        return aligned and predicates.in_site_box(model, data, "person_hand_zone", handles)
+        return bool(aligned) and predicates.in_site_box(model, data, "person_hand_zone", handles)
 
     def ground_truth(
         self, model: mujoco.MjModel, data: mujoco.MjData, index: int
@@ -160,8 +199,11 @@ class ScissorHanding(SceneTask):
             target_angle=direction_word(-away),
             grasp_yaw=yaw,
             release=False,
-            parts={"grasp": "scissors/blades", "function": "scissors/handles",
-                   "target": "person_hand_zone"},
+            parts={
+                "grasp": "scissors/blades",
+                "function": "scissors/handles",
+                "target": "person_hand_zone",
+            },
         )
 
     def scripted_solution(
@@ -170,16 +212,18 @@ class ScissorHanding(SceneTask):
         gt = self.ground_truth(model, data, index)
         assert gt.grasp is not None and gt.grasp_yaw is not None
         if index == 0:
-            return motions.pick(motions.grasp_height(gt.grasp, self.table.top_z), gt.grasp_yaw,
-                                lift=0.1)
+            return motions.pick(
+                motions.grasp_height(gt.grasp, self.table.top_z), gt.grasp_yaw, lift=0.1
+            )
         assert gt.function is not None
         away = self._away_from_person(data)
         held = predicates.height_above(data, "scissors", self.table) > LIFTED
         heading = float(np.arctan2(away[1], away[0]))
         path = [gt.pre_contact, gt.target, gt.post_contact]
         if held:
-            return held_tool_solution(data, "scissors", "scissors/handles", heading, path,
-                                      release=False)
+            return held_tool_solution(
+                data, "scissors", "scissors/handles", heading, path, release=False
+            )
         return tool_solution(
             gt.grasp,
             gt.function,

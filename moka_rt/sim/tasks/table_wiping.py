@@ -29,7 +29,9 @@ TRASH_SIZE = 0.009
 """Half size (m) of a trash cube."""
 SWEEP_RUN_UP = 0.08
 """The broom head starts this far (m) behind the trash, opposite the zone."""
-ZONE_HALF = (0.09, 0.05, 0.06)
+POST_SHORT = 0.02
+"""The head stops this far (m) before the zone centre."""
+ZONE_HALF = (0.09, 0.055, 0.06)
 """Half extents (m) of the trash zone at the table edge (x, y, height)."""
 HEAD_HALF = (0.07, 0.02, 0.02)
 """Broom head half extents (m): 14 cm wide."""
@@ -44,14 +46,37 @@ def add_glasses(spec: mujoco.MjSpec, xy: np.ndarray, yaw: float, top_z: float) -
     """Folded glasses: the frame's top bar (grasped), two lenses and the folded temples."""
     body = add_object(spec, "glasses", (*xy, top_z), yaw)
     frame = (0.12, 0.12, 0.14, 1.0)
-    add_geom(body, "glasses/frame", BOX, (0.068, 0.004, 0.009), (0, 0.02, 0.009), frame,
-             mass=0.012, grip=True)
+    add_geom(
+        body,
+        "glasses/frame",
+        BOX,
+        (0.068, 0.004, 0.009),
+        (0, 0.02, 0.009),
+        frame,
+        mass=0.012,
+        grip=True,
+    )
     # The lenses stay clear of the middle, where the fingers close on the frame and temples.
     for side, x in (("l", 0.033), ("r", -0.033)):
-        add_geom(body, f"glasses/lens_{side}", CYLINDER, (0.0175, 0.004), (x, 0, 0.004),
-                 (0.55, 0.7, 0.85, 1.0), mass=0.005)
-    add_geom(body, "glasses/temples", BOX, (0.062, 0.004, 0.005), (0, -0.022, 0.005), frame,
-             mass=0.008, grip=True)
+        add_geom(
+            body,
+            f"glasses/lens_{side}",
+            CYLINDER,
+            (0.0175, 0.004),
+            (x, 0, 0.004),
+            (0.55, 0.7, 0.85, 1.0),
+            mass=0.005,
+        )
+    add_geom(
+        body,
+        "glasses/temples",
+        BOX,
+        (0.062, 0.004, 0.005),
+        (0, -0.022, 0.005),
+        frame,
+        mass=0.008,
+        grip=True,
+    )
     add_part(body, "glasses/frame", (0, -0.001, 0.009))
     add_part(body, "glasses/bottom", (0, 0, 0))
 
@@ -61,14 +86,37 @@ def add_broom(spec: mujoco.MjSpec, xy: np.ndarray, yaw: float, top_z: float, rgb
     body = add_object(spec, "broom", (*xy, top_z), yaw)
     hx, hy, hz = HEAD_HALF
     add_geom(body, "broom/head", BOX, (hx, hy, hz * 0.5), (0, 0, hz * 1.5), rgba, mass=0.06)
-    add_geom(body, "broom/bristles", BOX, (hx - 0.003, hy - 0.002, hz * 0.5), (0, 0, hz * 0.5),
-             (0.3, 0.25, 0.2, 1.0), mass=0.03, friction=(0.3, 0.005, 0.0001))
+    add_geom(
+        body,
+        "broom/bristles",
+        BOX,
+        (hx - 0.003, hy - 0.002, hz * 0.5),
+        (0, 0, hz * 0.5),
+        (0.3, 0.25, 0.2, 1.0),
+        mass=0.03,
+        friction=(0.3, 0.005, 0.0001),
+    )
     z = 2 * hz - HANDLE_HALF
-    add_geom(body, "broom/handle", BOX, (HANDLE_HALF, HANDLE_LENGTH / 2, HANDLE_HALF),
-             (0, hy + HANDLE_LENGTH / 2, z), (0.5, 0.35, 0.2, 1.0), mass=0.05, grip=True)
+    add_geom(
+        body,
+        "broom/handle",
+        BOX,
+        (HANDLE_HALF, HANDLE_LENGTH / 2, HANDLE_HALF),
+        (0, hy + HANDLE_LENGTH / 2, z),
+        (0.5, 0.35, 0.2, 1.0),
+        mass=0.05,
+        grip=True,
+    )
     cap_half = (z + HANDLE_HALF) / 2
-    add_geom(body, "broom/end_cap", BOX, (0.012, 0.012, cap_half),
-             (0, hy + HANDLE_LENGTH, cap_half), rgba, mass=0.01)
+    add_geom(
+        body,
+        "broom/end_cap",
+        BOX,
+        (0.012, 0.012, cap_half),
+        (0, hy + HANDLE_LENGTH, cap_half),
+        rgba,
+        mass=0.01,
+    )
     add_part(body, "broom/handle", (0, hy + HANDLE_LENGTH * 0.55, z))
     add_part(body, "broom/head", (0, -hy, HEAD_SITE_HEIGHT))
 
@@ -114,15 +162,28 @@ class TableWiping(SceneTask):
         case = add_object(
             spec,
             "glasses_case",
-            (*self.layout.xy(-0.11 + rng.uniform(-0.02, 0.02), 0.14 + rng.uniform(-0.02, 0.02)),
-             top),
+            (
+                *self.layout.xy(-0.11 + rng.uniform(-0.02, 0.02), 0.14 + rng.uniform(-0.02, 0.02)),
+                top,
+            ),
             case_yaw,
         )
-        add_open_box(case, "glasses_case", CASE_INNER, CASE_DEPTH,
-                     vary_colour(rng, (0.55, 0.2, 0.15, 1.0)), mass=0.25)
+        add_open_box(
+            case,
+            "glasses_case",
+            CASE_INNER,
+            CASE_DEPTH,
+            vary_colour(rng, (0.55, 0.2, 0.15, 1.0)),
+            mass=0.25,
+        )
         broom_xy = self.layout.xy(0.1 + rng.uniform(-0.02, 0.02), -0.03 + rng.uniform(-0.02, 0.02))
-        add_broom(spec, broom_xy, float(rng.uniform(-0.2, 0.2)), top,
-                  vary_colour(rng, (0.2, 0.5, 0.75, 1.0)))
+        add_broom(
+            spec,
+            broom_xy,
+            float(rng.uniform(-0.2, 0.2)),
+            top,
+            vary_colour(rng, (0.2, 0.5, 0.75, 1.0)),
+        )
         count = int(rng.integers(2, 4))
         trash = []
         for i in range(count):
@@ -130,20 +191,28 @@ class TableWiping(SceneTask):
             v = -0.14 + rng.uniform(-0.015, 0.015)
             name = f"trash_{i}"
             body = add_object(spec, name, (*self.layout.xy(u, v), top), float(rng.uniform(-1, 1)))
-            add_geom(body, f"{name}/scrap", BOX, (TRASH_SIZE,) * 3, (0, 0, TRASH_SIZE),
-                     vary_colour(rng, (0.9, 0.9, 0.85, 1.0), 0.1), mass=0.005,
-                     friction=(0.5, 0.005, 0.0001))
+            add_geom(
+                body,
+                f"{name}/scrap",
+                BOX,
+                (TRASH_SIZE,) * 3,
+                (0, 0, TRASH_SIZE),
+                vary_colour(rng, (0.9, 0.9, 0.85, 1.0), 0.1),
+                mass=0.005,
+                friction=(0.5, 0.005, 0.0001),
+            )
             trash.append(name)
         self.object_groups = {"trash": tuple(trash)}
-        add_zone(spec, "trash_zone", (*self.layout.xy(0.1, -0.27), top), ZONE_HALF,
-                 (0.9, 0.3, 0.3, 0.6))
+        add_zone(
+            spec, "trash_zone", (*self.layout.xy(0.1, -0.27), top), ZONE_HALF, (0.9, 0.3, 0.3, 0.6)
+        )
         return ("glasses", "glasses_case", "broom", *trash, "trash_zone")
 
     def check(self, model: mujoco.MjModel, data: mujoco.MjData, index: int) -> bool:
         if index == 0:
             glasses = predicates.body_pos(data, "glasses")
             rim = predicates.body_pos(data, "glasses_case")[2] + CASE_DEPTH
-            return (
+            return bool(
                 predicates.in_site_footprint(model, data, "glasses_case/footprint", glasses)
                 and glasses[2] < rim
                 and predicates.is_resting(data, "glasses")
@@ -153,7 +222,7 @@ class TableWiping(SceneTask):
             predicates.in_site_footprint(model, data, "trash_zone", predicates.body_pos(data, n))
             for n in trash
         )
-        return inside > len(trash) / 2
+        return bool(inside > len(trash) / 2)
 
     def _sweep(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Trash centroid and the unit horizontal direction from it to the zone."""
@@ -172,14 +241,18 @@ class TableWiping(SceneTask):
                 motions.yaw_closing_along(yaw + np.pi / 2),
                 predicates.site_pos(data, "glasses/bottom"),
                 predicates.site_pos(data, "glasses_case/inside"),
-                {"grasp": "glasses/frame", "function": "glasses/bottom",
-                 "target": "glasses_case/inside"},
+                {
+                    "grasp": "glasses/frame",
+                    "function": "glasses/bottom",
+                    "target": "glasses_case/inside",
+                },
             )
         trash, direction = self._sweep(data)
         target = trash.copy()
         target[2] = self.table.top_z + HEAD_SITE_HEIGHT + 0.002
         zone = predicates.site_pos(data, "trash_zone")
-        post = np.array([zone[0], zone[1], target[2]])
+        # Stop short of the zone centre: the pieces ride a little ahead of the head.
+        post = np.array([zone[0], zone[1], target[2]]) - POST_SHORT * direction
         return GroundTruthAffordance(
             grasp=predicates.site_pos(data, "broom/handle"),
             function=predicates.site_pos(data, "broom/head"),

@@ -59,8 +59,12 @@ def held_tool_solution(
     hover = motions.lifted(pre, HOVER) + offset
     waypoints = [
         EEWaypoint(start, first, motions.CLOSED, settle_s=0.3, max_speed=0.1),
-        EEWaypoint(np.array([*hover[:2], max(hover[2], start[2])]), yaw, motions.CLOSED,
-                   max_speed=motions.CARRY_SPEED),
+        EEWaypoint(
+            np.array([*hover[:2], max(hover[2], start[2])]),
+            yaw,
+            motions.CLOSED,
+            max_speed=motions.CARRY_SPEED,
+        ),
         EEWaypoint(hover, yaw, motions.CLOSED, max_speed=motions.CARRY_SPEED),
         *motions.held_path(
             list(path), offset, yaw, [motions.FINE_SPEED, motions.FINE_SPEED, motions.FINE_SPEED]
@@ -107,8 +111,12 @@ def tool_solution(
     hover = motions.lifted(pre, HOVER) + offset
     waypoints += [
         EEWaypoint(motions.lifted(start, 0.0), grasp_yaw, motions.CLOSED, max_speed=0.1),
-        EEWaypoint(np.array([*hover[:2], max(hover[2], start[2])]), yaw, motions.CLOSED,
-                   max_speed=motions.CARRY_SPEED),
+        EEWaypoint(
+            np.array([*hover[:2], max(hover[2], start[2])]),
+            yaw,
+            motions.CLOSED,
+            max_speed=motions.CARRY_SPEED,
+        ),
         EEWaypoint(hover, yaw, motions.CLOSED, max_speed=motions.CARRY_SPEED),
         *motions.held_path(
             list(path), offset, yaw, [motions.FINE_SPEED, motions.FINE_SPEED, motions.FINE_SPEED]

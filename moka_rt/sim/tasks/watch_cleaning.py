@@ -20,11 +20,12 @@ from moka_rt.sim.tasks.objects import (
 )
 from moka_rt.sim.tasks.scene_task import SceneTask
 
-TANK_INNER = (0.15, 0.11)
-"""Tank inner length and width (m)."""
+TANK_INNER = (0.15, 0.125)
+"""Tank inner length and width (m): the 10.6 cm strap fits along either."""
 TANK_DEPTH = 0.05
-PANEL_HALF = (0.04, 0.03, 0.03)
-"""Half extents (m) of the control panel block beside the tank that carries the button."""
+PANEL_HALF = (0.03, 0.045, 0.03)
+"""Half extents (m) of the control panel block in front of the tank (cleaner -x) that carries
+the button: off the line of the hand's long side while the watch goes into the tank."""
 BUTTON_RADIUS = 0.012
 BUTTON_PROTRUSION = 0.008
 """How far (m) the button stands above the panel at rest."""
@@ -69,19 +70,36 @@ class WatchCleaning(SceneTask):
         watch = add_object(
             spec,
             "watch",
-            (*self.layout.xy(-0.1 + rng.uniform(-0.02, 0.02), -0.12 + rng.uniform(-0.03, 0.03)),
-             top),
+            (
+                *self.layout.xy(-0.1 + rng.uniform(-0.02, 0.02), -0.12 + rng.uniform(-0.03, 0.03)),
+                top,
+            ),
             float(rng.uniform(-0.5, 0.5)),
         )
         gold = vary_colour(rng, (0.8, 0.65, 0.3, 1.0))
-        add_geom(watch, "watch/face", CYLINDER, (0.02, 0.008), (0, 0, 0.008), gold, mass=0.03,
-                 grip=True)
-        add_geom(watch, "watch/glass", CYLINDER, (0.016, 0.0005), (0, 0, 0.0165),
-                 (0.9, 0.95, 1.0, 1.0), mass=0.001)
+        add_geom(
+            watch, "watch/face", CYLINDER, (0.02, 0.008), (0, 0, 0.008), gold, mass=0.03, grip=True
+        )
+        add_geom(
+            watch,
+            "watch/glass",
+            CYLINDER,
+            (0.016, 0.0005),
+            (0, 0, 0.0165),
+            (0.9, 0.95, 1.0, 1.0),
+            mass=0.001,
+        )
         strap = vary_colour(rng, (0.25, 0.18, 0.12, 1.0))
         for side, y in (("a", 0.036), ("b", -0.036)):
-            add_geom(watch, f"watch/strap_{side}", BOX, (0.01, 0.017, 0.003), (0, y, 0.003),
-                     strap, mass=0.005)
+            add_geom(
+                watch,
+                f"watch/strap_{side}",
+                BOX,
+                (0.01, 0.017, 0.003),
+                (0, y, 0.003),
+                strap,
+                mass=0.005,
+            )
         add_part(watch, "watch/face", (0, 0, 0.009))
         add_part(watch, "watch/bottom", (0, 0, 0))
         self._build_cleaner(spec, rng)
@@ -89,26 +107,39 @@ class WatchCleaning(SceneTask):
 
     def _build_cleaner(self, spec: mujoco.MjSpec, rng: np.random.Generator) -> None:
         xy = self.layout.xy(0.07 + rng.uniform(-0.02, 0.02), 0.1 + rng.uniform(-0.02, 0.02))
-        cleaner = add_object(spec, "cleaner", (*xy, self.table.top_z), float(rng.uniform(-0.2, 0.2)),
-                             free=False)
+        cleaner = add_object(
+            spec, "cleaner", (*xy, self.table.top_z), float(rng.uniform(-0.2, 0.2)), free=False
+        )
         steel = vary_colour(rng, (0.72, 0.74, 0.78, 1.0), 0.04)
         add_open_box(cleaner, "cleaner", TANK_INNER, TANK_DEPTH, steel, wall=0.008, mass=1.0)
-        cleaner.add_site(name="cleaner/tank", type=BOX, pos=[0, 0, 0.006 + TANK_DEPTH / 2],
-                         size=[TANK_INNER[0] / 2, TANK_INNER[1] / 2, TANK_DEPTH / 2], group=4)
-        px, py, pz = PANEL_HALF
-        panel_y = -(TANK_INNER[1] / 2 + 0.008 + py)
-        add_geom(cleaner, "cleaner/panel", BOX, PANEL_HALF, (0, panel_y, pz),
-                 (0.3, 0.32, 0.36, 1.0))
-        button = cleaner.add_body(name="cleaner_button", pos=[0, panel_y, 2 * pz])
-        slide = button.add_joint(name="cleaner/button_slide", type=mujoco.mjtJoint.mjJNT_SLIDE,
-                                 axis=[0, 0, -1])
+        cleaner.add_site(
+            name="cleaner/tank",
+            type=BOX,
+            pos=[0, 0, 0.006 + TANK_DEPTH / 2],
+            size=[TANK_INNER[0] / 2, TANK_INNER[1] / 2, TANK_DEPTH / 2],
+            group=4,
+        )
+        px, _, pz = PANEL_HALF
+        panel_x = -(TANK_INNER[0] / 2 + 0.008 + px)
+        add_geom(
+            cleaner, "cleaner/panel", BOX, PANEL_HALF, (panel_x, 0, pz), (0.3, 0.32, 0.36, 1.0)
+        )
+        button = cleaner.add_body(name="cleaner_button", pos=[panel_x, 0, 2 * pz])
+        slide = button.add_joint(
+            name="cleaner/button_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, -1]
+        )
         slide.range = [0, BUTTON_TRAVEL]
         slide.stiffness = [BUTTON_SPRING, 0, 0]
         slide.damping = [1.0, 0, 0]
-        add_geom(button, "cleaner/button", CYLINDER,
-                 (BUTTON_RADIUS, (BUTTON_PROTRUSION + BUTTON_TRAVEL) / 2),
-                 (0, 0, (BUTTON_PROTRUSION - BUTTON_TRAVEL) / 2), (0.1, 0.75, 0.25, 1.0),
-                 mass=0.01)
+        add_geom(
+            button,
+            "cleaner/button",
+            CYLINDER,
+            (BUTTON_RADIUS, (BUTTON_PROTRUSION + BUTTON_TRAVEL) / 2),
+            (0, 0, (BUTTON_PROTRUSION - BUTTON_TRAVEL) / 2),
+            (0.1, 0.75, 0.25, 1.0),
+            mass=0.01,
+        )
         add_part(button, "cleaner/button", (0, 0, BUTTON_PROTRUSION))
         # The button slides into the panel; only the joint limit stops it.
         spec.add_exclude(bodyname1="cleaner", bodyname2="cleaner_button")
@@ -158,10 +189,9 @@ class WatchCleaning(SceneTask):
     ) -> list[EEWaypoint]:
         gt = self.ground_truth(model, data, index)
         if index == 0:
-            # Strap (watch y) along the tank's length (cleaner x).
-            turn = motions.wrap_half_turn(
-                predicates.body_yaw(data, "cleaner") + np.pi / 2 - predicates.body_yaw(data, "watch")
-            )
+            # Strap (watch y) along either side of the tank: the smallest turn (|turn| <= pi/4).
+            square = predicates.body_yaw(data, "cleaner") - predicates.body_yaw(data, "watch")
+            turn = float((square + np.pi / 4) % (np.pi / 2) - np.pi / 4)
             return placing.place_solution(gt, self.table.top_z, turn=turn)
         assert gt.target is not None
         yaw = motions.yaw_closing_along(predicates.body_yaw(data, "cleaner"))
