@@ -425,13 +425,22 @@ class EpisodeRunner:
         if self.cfg.examples_dir:
             self._save_example(index, subtask, marks, answer.text)
 
-    def _save_example(self, index: int, subtask: msgs.PlannedSubtask, marks: msgs.MarksReply,
-                      reply_text: str) -> None:
+    def _save_example(
+        self, index: int, subtask: msgs.PlannedSubtask, marks: msgs.MarksReply, reply_text: str
+    ) -> None:
         from moka_rt.reasoning.examples import Example, ExampleStore
 
-        ExampleStore(self.cfg.examples_dir).save(Example(
-            image_png=marks.annotated_png, subtask=subtask, reply_text=reply_text,
-            task=self.task, seed=self.seed, subtask_index=index, markset=marks.markset))
+        ExampleStore(self.cfg.examples_dir).save(
+            Example(
+                image_png=marks.annotated_png,
+                subtask=subtask,
+                reply_text=reply_text,
+                task=self.task,
+                seed=self.seed,
+                subtask_index=index,
+                markset=marks.markset,
+            )
+        )
 
     async def _judge(
         self,

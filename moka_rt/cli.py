@@ -120,8 +120,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-EXTRA_COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None]]] = {}
-"""Subcommands of the MOKA library (scene, tasks, parse-reply, eval, ...), registered below."""
+def _register_eval(p: argparse.ArgumentParser) -> None:
+    from moka_rt.evaluation.cli import register
+
+    register(p)
+
+
+EXTRA_COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None]]] = {
+    "eval": (
+        "evaluate MOKA on simulated tasks and seeds (lockstep, parallel workers)",
+        _register_eval,
+    ),
+}
+"""Subcommands of the MOKA library."""
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,116 @@
+"""The ``moka-rt eval`` subcommand."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import time
+from pathlib import Path
+
+from moka_rt.evaluation.results import (
+    failure_chart,
+    failure_table,
+    parse_seeds,
+    runtime_summary,
+    success_table,
+)
+from moka_rt.evaluation.runner import ABLATIONS, MODES, EvalOptions, evaluate
+from moka_rt.runtime.errors import ConfigError
+
+DEFAULT_BASE = Path("configs/sim/drawer_closing.toml")
+
+
+def register(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tasks", default="all", help="all, or a comma list of task names")
+    p.add_argument("--seeds", default="100-109", help="A-B (inclusive), N, or a comma list")
+    p.add_argument("--mode", choices=list(MODES), default="zero-shot")
+    p.add_argument("--ablation", choices=list(ABLATIONS), default="none")
+    p.add_argument("--workers", type=int, default=2, help="parallel worker runtimes")
+    p.add_argument("--json", type=Path, help="write one record per episode here")
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="folder for episodes, logs and the chart (default runs/eval-<time>)",
+    )
+    p.add_argument(
+        "--config", type=Path, default=DEFAULT_BASE, help="base runtime config of each worker"
+    )
+    p.add_argument("--examples", default="", help="in-context example store to use")
+    p.add_argument("--episode-timeout", type=float, default=600.0)
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the finished episodes of --json and run the rest",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override for every worker (repeatable)",
+    )
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from moka_rt.runtime.config import load_config
+    from moka_rt.sim.tasks import TASKS
+
+    tasks = list(TASKS) if args.tasks == "all" else [t.strip() for t in args.tasks.split(",")]
+    unknown = [t for t in tasks if t not in TASKS]
+    if unknown:
+        raise ConfigError(
+            f"--tasks: unknown task(s) {', '.join(unknown)}; tasks: {', '.join(TASKS)}"
+        )
+    try:
+        seeds = parse_seeds(args.seeds)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if args.workers < 1:
+        raise ConfigError("--workers must be at least 1")
+    load_config(args.config, args.overrides)  # fail fast on a bad base config or override
+    out = args.out or Path("runs") / f"eval-{time.strftime('%Y%m%d-%H%M%S')}"
+    options = EvalOptions(
+        tasks=tasks,
+        seeds=seeds,
+        base_config=args.config,
+        out_dir=out,
+        mode=args.mode,
+        ablation=args.ablation,
+        workers=args.workers,
+        overrides=args.overrides,
+        json_path=args.json or out / "results.json",
+        episode_timeout_s=args.episode_timeout,
+        examples_dir=args.examples,
+        resume=args.resume,
+    )
+    started = time.monotonic()
+    print(
+        f"evaluating {len(tasks)} tasks x {len(seeds)} seeds ({args.mode}, ablation "
+        f"{args.ablation}) on {args.workers} workers -> {out}",
+        flush=True,
+    )
+    results = asyncio.run(evaluate(options))
+    wall = time.monotonic() - started
+    backend = next((r.vlm_backend for r in results if r.vlm_backend), "?")
+    label = f"MOKA {args.mode}" + (f" ({args.ablation})" if args.ablation != "none" else "")
+    label += f" [{backend}]"
+    print("\nSuccess rate per task and subtask:\n")
+    print(success_table(results, label))
+    print("\nFailures:\n")
+    print(failure_table(results))
+    summary = runtime_summary(results)
+    print(
+        f"\nruntime's own work per subtask attempt: median "
+        f"{summary['runtime_per_attempt_median_ms']:.0f} ms, p90 "
+        f"{summary['runtime_per_attempt_p90_ms']:.0f} ms (VLM wait median "
+        f"{summary['vlm_per_attempt_median_ms']:.0f} ms); {len(results)} episodes in "
+        f"{wall / 60:.1f} min wall"
+    )
+    import cv2
+
+    chart = out / "failures.png"
+    cv2.imwrite(str(chart), cv2.cvtColor(failure_chart(results), cv2.COLOR_RGB2BGR))
+    print(f"chart: {chart}\nresults: {options.json_path}")
+    return 0 if results and all(not r.error for r in results) else 1
