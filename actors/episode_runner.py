@@ -298,12 +298,13 @@ class EpisodeRunner:
                 timeout=self.cfg.marks_timeout_s,
             )
         except CallError as exc:
-            if (
-                "ObjectNotFound" in str(exc)
-                or "UnknownObject" in str(exc)
-                or "MaskTooSmall" in str(exc)
-            ):
+            text = str(exc)
+            if "(unknown)" in text or "ObjectNotFound" in text:
+                # The plan names an object the scene does not have: the VLM's mistake.
                 raise StageFailure("reasoning_failure", f"perception: {exc}") from exc
+            if "not visible" in text or "MaskTooSmall" in text:
+                # It was there and is gone or hidden now: the execution moved it.
+                raise StageFailure("execution_failure", f"perception: {exc}") from exc
             raise
         timings["marks_s"] = time.perf_counter() - t
         rec.marks_image = f"subtask{k}_attempt{a}_marks.png"
