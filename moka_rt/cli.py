@@ -126,16 +126,44 @@ def _register_eval(p: argparse.ArgumentParser) -> None:
     register(p)
 
 
+def _register_tasks(p: argparse.ArgumentParser) -> None:
+    from moka_rt.sim.cli import register_tasks
+
+    register_tasks(p)
+
+
+def _register_scene(p: argparse.ArgumentParser) -> None:
+    from moka_rt.sim.cli import register_scene
+
+    register_scene(p)
+
+
+def _register_parse_reply(p: argparse.ArgumentParser) -> None:
+    # Handled before argparse in main(); listed here for --help.
+    p.add_argument("--stage", help="plan|motion|single|check (see `moka-rt parse-reply -h`)")
+
+
 EXTRA_COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None]]] = {
     "eval": (
         "evaluate MOKA on simulated tasks and seeds (lockstep, parallel workers)",
         _register_eval,
+    ),
+    "tasks": ("list the simulated tasks and their subtasks", _register_tasks),
+    "scene": ("render a task's top view with object names to a PNG", _register_scene),
+    "parse-reply": (
+        "parse a VLM reply from stdin: canonical JSON (exit 0) or what is wrong (exit 1)",
+        _register_parse_reply,
     ),
 }
 """Subcommands of the MOKA library."""
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["parse-reply"]:
+        from moka_rt.reasoning.parse_cli import main as parse_reply
+
+        return parse_reply(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -13,6 +13,7 @@ request always gets the same answer. Its replies name it: backend ``oracle``.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import string
@@ -21,6 +22,7 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+import msgspec
 import numpy as np
 
 from moka_rt.msgs import CameraFrame, MarkSet, PlannedSubtask
@@ -144,6 +146,14 @@ def _fenced(value: Any) -> str:
     return "```json\n" + json.dumps(value, indent=2) + "\n```"
 
 
+def _question_key(request: VLMRequest) -> str:
+    """The request's text alone: the same question asked again about a fresh image."""
+    texts = [
+        part.text for message in request.messages for part in message.parts if hasattr(part, "text")
+    ]
+    return hashlib.sha256("\x00".join(texts).encode()).hexdigest()
+
+
 class OracleBackend:
     """Answers plan, motion, single-query and check requests from an :class:`OracleContext`
     (``request.context``, else ``context_provider(request)``)."""
@@ -158,6 +168,7 @@ class OracleBackend:
         self.config = config or VLMConfig()
         self.context_provider = context_provider
         self.above_threshold_m = above_threshold_m
+        self._asked: dict[str, int] = {}
 
     async def complete(self, request: VLMRequest) -> VLMReply:
         start = time.monotonic()
@@ -171,8 +182,24 @@ class OracleBackend:
                 f"{type(context).__name__}"
             )
         digest = request_digest(request)
-        rng = np.random.default_rng([self.config.oracle_seed, int(digest[:15], 16)])
-        inject = ErrorInjector(self.config, rng)
+        # Asking the same question again draws again (a VLM sampling at temperature > 0), so a
+        # retry on an unchanged scene is not doomed to repeat an injected error.
+        question = _question_key(request)
+        repeat = self._asked.get(question, 0)
+        self._asked[question] = repeat + 1
+        rng = np.random.default_rng([self.config.oracle_seed, int(digest[:15], 16), repeat])
+        first = self.config.oracle_inject_first
+        rates = (
+            self.config
+            if first == 0 or repeat < first
+            else msgspec.structs.replace(
+                self.config,
+                oracle_wrong_keypoint_rate=0.0,
+                oracle_wrong_tile_rate=0.0,
+                oracle_wrong_order_rate=0.0,
+            )
+        )
+        inject = ErrorInjector(rates, rng)
         answer = {
             "plan": self._plan,
             "motion": self._motion,

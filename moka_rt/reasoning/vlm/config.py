@@ -58,6 +58,9 @@ class VLMConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_fields
     oracle_wrong_tile_rate: float = 0.0
     oracle_wrong_order_rate: float = 0.0
     oracle_seed: int = 0
+    oracle_inject_first: int = 0
+    """Inject errors only into the first N askings of the same question (same text, any
+    image; 0 = every asking): reproduces a first wrong answer that a retry corrects."""
 
     def __post_init__(self) -> None:
         for name in (
