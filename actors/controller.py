@@ -11,6 +11,7 @@ is published as a metric. It runs in its own process so nothing else can delay i
 from __future__ import annotations
 
 import asyncio
+import collections
 import time
 from dataclasses import dataclass
 
@@ -18,7 +19,15 @@ import msgspec
 import numpy as np
 
 from moka_rt import msgs
+from moka_rt.motion import tracking, trajectory
+from moka_rt.motion.path import PathPlanningError, PathPose, Phase
+from moka_rt.motion.pose import top_down_quaternion, yaw_from_quaternion
+from moka_rt.motion.wire import path_from_msgs
 from moka_rt.runtime import Actor, GoalContext, LockstepClock
+
+SWITCH_INTERVAL_S = 0.0005
+"""Python's GIL hand-over interval in the controller's process: a thread that holds the GIL
+delays a tick by at most about this (the default is 5 ms)."""
 
 NS = 1_000_000_000
 PANDA_NEUTRAL = [0.0, -1.45, 0.0, -2.75, 0.0, 2.9, 0.7853981633974483]
@@ -58,9 +67,9 @@ class ControllerActor(Actor[ControllerConfig]):
     Config = ControllerConfig
 
     async def setup(self) -> None:
-        from moka_rt.motion import tracking, trajectory
-        from moka_rt.motion.pose import top_down_quaternion, yaw_from_quaternion
+        import sys
 
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._trajectory, self._tracking = trajectory, tracking
         self._quat, self._yaw_of = top_down_quaternion, yaw_from_quaternion
         cfg = self.config
@@ -71,20 +80,25 @@ class ControllerActor(Actor[ControllerConfig]):
         )
         self.states = self.ctx.subscribe("robot/state", msgs.RobotState)
         self.motion: _Motion | None = None
+        self._ticked = asyncio.Event()
         self.hold: msgs.RobotCommand | None = None
         self.seq = 0
         self.ticks = 0
         self.missed = 0
-        self._lateness: list[float] = []
+        self._lateness: collections.deque[float] = collections.deque(maxlen=18000)
         self.ctx.serve_goal("execute", self.execute, msgs.ExecuteRequest)
         self.ctx.serve_goal("neutral", self.neutral, msgs.NeutralRequest)
+        self.ctx.serve("reset_stats", self.reset_stats, msgs.Empty)
+
+    async def reset_stats(self, _req: msgs.Empty) -> msgs.Empty:
+        """Forget the tick-lateness figures so far (benchmarks measure from here)."""
+        self._lateness.clear()
+        self.ticks = self.missed = 0
+        return msgs.Empty()
 
     # -- goals ---------------------------------------------------------------------------------
 
     async def execute(self, req: msgs.ExecuteRequest, goal: GoalContext) -> msgs.MotionResult:
-        from moka_rt.motion.path import PathPlanningError, PathPose
-        from moka_rt.motion.wire import path_from_msgs
-
         state = await self._fresh_state()
         try:
             path = path_from_msgs(req.path)
@@ -100,10 +114,11 @@ class ControllerActor(Actor[ControllerConfig]):
             if path
             else None
         )
+        # Timing a path takes a millisecond or so: do it on the loop right after a tick, when
+        # the next one is a whole period away (a worker thread would hold the GIL at tick time).
+        await self._ticked.wait()
         try:
-            trajectory = await self.ctx.run_blocking(
-                self._trajectory.plan_trajectory, path, self.limits, start
-            )
+            trajectory = self._trajectory.plan_trajectory(path, self.limits, start)
         except (self._trajectory.TrajectoryError, ValueError) as exc:
             return msgs.MotionResult(status="planning_error", reason=str(exc))
         executor = self._tracking.MotionExecutor(trajectory)
@@ -124,8 +139,6 @@ class ControllerActor(Actor[ControllerConfig]):
         )
         pos = np.array(state.ee_position)
         if req.safe_z > pos[2] + 0.01:
-            from moka_rt.motion.path import PathPose, Phase
-
             yaw = self._yaw_of(np.array(state.ee_quaternion))
             up = [PathPose(np.array([pos[0], pos[1], req.safe_z]), yaw, gripper, Phase.RETREAT)]
             start = PathPose(pos, yaw, gripper, Phase.RETREAT)
@@ -199,6 +212,8 @@ class ControllerActor(Actor[ControllerConfig]):
             late_ns = 0 if lockstep else time.time_ns() - deadline
             self._tick()
             self._record_lateness(late_ns / 1e6, period)
+            self._ticked.set()
+            self._ticked.clear()
             deadline += period
             if clock.now_ns() >= deadline + period:
                 # Fell more than a period behind: skip the missed ticks, keep the phase.
@@ -207,17 +222,18 @@ class ControllerActor(Actor[ControllerConfig]):
                 deadline += skipped * period
 
     def _record_lateness(self, late_ms: float, period_ns: int) -> None:
+        """Tick lateness since start (a bounded window of recent ticks for the percentiles)."""
         self.ticks += 1
         self._lateness.append(late_ms)
         if late_ms * 1e6 > period_ns:
             self.missed += 1
-        if len(self._lateness) >= 5:
-            values = np.array(self._lateness)
+        if self.ticks % 5 == 0:
+            values = np.fromiter(self._lateness, float)
             self.ctx.gauge("tick_lateness_ms.p50", float(np.percentile(values, 50)))
+            self.ctx.gauge("tick_lateness_ms.p99", float(np.percentile(values, 99)))
             self.ctx.gauge("tick_lateness_ms.max", float(values.max()))
             self.ctx.gauge("ticks", self.ticks)
             self.ctx.gauge("missed_ticks", self.missed)
-            self._lateness.clear()
 
     def _tick(self) -> None:
         state = self.states.latest()

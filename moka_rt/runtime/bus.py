@@ -131,7 +131,13 @@ class Bus:
 
     # -- pub/sub -------------------------------------------------------------------------------
 
+    def put_once(self, key: str, payload: bytes) -> None:
+        """Put on a key used once or rarely (a goal's updates): no publisher is declared."""
+        if not self._closed:
+            self.session.put(key, payload)
+
     def put(self, key: str, payload: bytes) -> None:
+        """Put on a stream key; its publisher is declared on first use and kept."""
         if self._closed:
             return
         publisher = self._publishers.get(key)

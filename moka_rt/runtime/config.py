@@ -77,6 +77,11 @@ class GroupConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """Actor name -> ``module:Class`` for actors that are not built in."""
     env: dict[str, str] = msgspec.field(default_factory=dict)
     """Extra environment variables of the group's process."""
+    realtime_priority: int = 0
+    """1-99: run the process under SCHED_FIFO at this priority (the controller's group, so
+    that busy neighbours cannot delay its ticks); 0 = the normal scheduler."""
+    nice: int = 0
+    """Niceness change of the process (negative = more CPU share; needs privileges)."""
 
 
 @dataclass(frozen=True)

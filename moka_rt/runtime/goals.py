@@ -44,7 +44,7 @@ class GoalContext:
         update = msgs.GoalUpdate(
             goal_id=self.goal_id, seq=self._seq, status=status, payload=payload, message=message
         )
-        self._ctx.bus.put(self._key, msgs.encode(update))
+        self._ctx.bus.put_once(self._key, msgs.encode(update))
         return update
 
     def progress(self, message: Any) -> None:

@@ -24,7 +24,7 @@ from moka_rt import msgs
 from moka_rt.runtime.actor import Actor, JobResult
 from moka_rt.runtime.bus import Bus, zenoh_config
 from moka_rt.runtime.clock import Clock, LockstepClock, RealtimeClock
-from moka_rt.runtime.config import LoadedConfig, import_actor_class, load_config
+from moka_rt.runtime.config import GroupConfig, LoadedConfig, import_actor_class, load_config
 from moka_rt.runtime.context import ActorContext
 from moka_rt.runtime.errors import ConfigError
 from moka_rt.runtime.keys import Keys
@@ -234,7 +234,28 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if os.environ.get(PARENT_ENV):
         _die_with_parent(int(os.environ[PARENT_ENV]))
+    if args.group in loaded.groups:
+        apply_scheduling(loaded.groups[args.group], args.group)
     return asyncio.run(host_group(loaded, args.group, args.connect or None))
+
+
+def apply_scheduling(group: GroupConfig, name: str) -> None:
+    """Set the process's scheduling from its group config, before any thread starts (threads
+    inherit it); without the privilege, warn and go on with the normal scheduler."""
+    try:
+        if group.nice:
+            os.nice(group.nice)
+        if group.realtime_priority:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(group.realtime_priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        log.warning(
+            "group %s: could not set its scheduling (realtime_priority %d, nice %d): %s;"
+            " running with the normal scheduler",
+            name,
+            group.realtime_priority,
+            group.nice,
+            exc,
+        )
 
 
 def _die_with_parent(parent_pid: int) -> None:
