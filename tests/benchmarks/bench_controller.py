@@ -63,7 +63,7 @@ max_retries = 0
 
 
 class SlowVLM(http.server.BaseHTTPRequestHandler):
-    def do_POST(self) -> None:  # noqa: N802
+    def do_POST(self) -> None:
         self.rfile.read(int(self.headers["Content-Length"]))
         time.sleep(30)
         body = json.dumps({"choices": [{"message": {"content": "{}"}}]}).encode()
@@ -206,7 +206,8 @@ async def main_async(seconds: float, priority: int) -> None:
         after = metrics.latest().values
         ticks = after["ticks"]
         print(
-            f"realtime, controller realtime_priority {priority}, {seconds:.0f} s under load: {counts['marks']} perception marks, "
+            f"realtime, controller realtime_priority {priority}, {seconds:.0f} s under load: "
+            f"{counts['marks']} perception marks, "
             f"{counts['grasps']} grasp samplings, {counts['motions']} motions, "
             f"{counts['vlm_pending']} VLM queries pending 30 s each"
         )
