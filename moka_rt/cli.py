@@ -138,6 +138,12 @@ def _register_scene(p: argparse.ArgumentParser) -> None:
     register_scene(p)
 
 
+def _register_train(p: argparse.ArgumentParser) -> None:
+    from moka_rt.policy.cli import register_train
+
+    register_train(p)
+
+
 def _register_parse_reply(p: argparse.ArgumentParser) -> None:
     # Handled before argparse in main(); listed here for --help.
     p.add_argument("--stage", help="plan|motion|single|check (see `moka-rt parse-reply -h`)")
@@ -150,6 +156,7 @@ EXTRA_COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None]]]
     ),
     "tasks": ("list the simulated tasks and their subtasks", _register_tasks),
     "scene": ("render a task's top view with object names to a PNG", _register_scene),
+    "train": ("distil a student policy from a demonstration dataset", _register_train),
     "parse-reply": (
         "parse a VLM reply from stdin: canonical JSON (exit 0) or what is wrong (exit 1)",
         _register_parse_reply,

@@ -160,3 +160,51 @@ async def test_ls_and_echo(tmp_path):
         )
         lines = [json.loads(line) for line in echo.stdout.splitlines()]
         assert len(lines) == 3 and all("seq" in line["msg"] for line in lines)
+
+
+REMOTE = """
+[runtime]
+namespace = "{ns}"
+listen = ["tcp/127.0.0.1:{port}"]
+lease_ms = 1000
+job = "caller"
+startup_timeout_s = {timeout}
+
+[groups.local]
+actors = ["caller"]
+classes = {{ caller = "tests.toy_actors:Caller" }}
+
+[groups.far]
+actors = ["echo"]
+remote = true
+classes = {{ echo = "tests.toy_actors:Echo" }}
+"""
+
+
+def test_remote_group_is_filled_in_by_attach(tmp_path):
+    port = free_port()
+    cfg = write_config(tmp_path / "r.toml", REMOTE.format(ns=f"a{port}", port=port, timeout=30))
+    with spawn(moka_rt("run", str(cfg))) as launcher:
+        time.sleep(1.0)
+        assert launcher.poll() is None, "run must wait for the remote group"
+        with spawn(moka_rt("attach", str(cfg), "--group", "far", "--connect",
+                           f"tcp/127.0.0.1:{port}")) as attached:
+            launcher.wait(timeout=60)
+            output = launcher.stdout.read()
+            assert launcher.returncode == 0, output
+            assert "waiting for remote group 'far'" in output and "moka-rt attach" in output
+            assert "call 1: echo:hi1" in output
+            attached.send_signal(signal.SIGTERM)
+            attached.wait(timeout=15)
+            assert attached.returncode == 0
+
+
+def test_missing_remote_group_times_out_naming_what_is_missing(tmp_path):
+    port = free_port()
+    cfg = write_config(tmp_path / "r.toml", REMOTE.format(ns=f"m{port}", port=port, timeout=3))
+    started = time.monotonic()
+    run = subprocess.run(moka_rt("run", str(cfg)), capture_output=True, text=True, timeout=60,
+                         cwd=REPO)
+    assert run.returncode == 1
+    assert time.monotonic() - started < 20
+    assert "actors not running after 3 s: echo (group far)" in run.stdout

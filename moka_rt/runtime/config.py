@@ -31,6 +31,7 @@ BUILTIN_ACTORS: dict[str, str] = {
     "controller": "actors.controller:ControllerActor",
     "orchestrator": "actors.orchestrator:OrchestratorActor",
     "recorder": "actors.recorder:RecorderActor",
+    "policy": "actors.policy:PolicyActor",
 }
 """Actor name -> ``module:Class`` of the built-in actors; a group's ``classes`` table adds more."""
 

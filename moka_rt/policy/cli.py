@@ -1,0 +1,114 @@
+"""``moka-rt train --dataset DIR --out CKPT [--steps N] [--batch B]``: distil a student policy
+from a demonstration dataset, printing progress, and write the checkpoint and its loss plot
+(``CKPT`` with the suffix ``.loss.png``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from moka_rt.policy.errors import PolicyError
+
+
+def register_train(p: argparse.ArgumentParser) -> None:
+    """Add ``train``'s arguments to its subparser."""
+    p.add_argument("--dataset", required=True, type=Path, help="LeRobot dataset folder")
+    p.add_argument("--out", required=True, type=Path, help="checkpoint file to write (.pt)")
+    p.add_argument("--steps", type=int, default=2000, help="training steps (default 2000)")
+    p.add_argument("--batch", type=int, default=64, help="batch size (default 64)")
+    p.add_argument("--lr", type=float, default=1e-3, help="learning rate (default 1e-3)")
+    p.add_argument("--image-size", type=int, default=64, help="image side in pixels (64)")
+    p.add_argument(
+        "--cameras", default="", help="comma-separated cameras (default: all of the dataset)"
+    )
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=train_main)
+
+
+class _ProgressLine:
+    """A one-line progress bar on stderr, redrawn at most 10 times a second."""
+
+    def __init__(self) -> None:
+        self.started = time.perf_counter()
+        self._shown = 0.0
+
+    def __call__(self, step: int, steps: int, loss: float) -> None:
+        now = time.perf_counter()
+        if step != steps and now - self._shown < 0.1:
+            return
+        self._shown = now
+        done = int(30 * step / steps)
+        rate = step / max(now - self.started, 1e-9)
+        sys.stderr.write(
+            f"\rtrain [{'#' * done}{'.' * (30 - done)}] {step}/{steps} "
+            f"loss {loss:.4f} {rate:.1f} steps/s"
+        )
+        if step == steps:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def loss_plot_path(checkpoint: Path) -> Path:
+    return checkpoint.with_suffix(".loss.png")
+
+
+def train_main(args: argparse.Namespace) -> int:
+    """Run ``moka-rt train``; returns the exit code."""
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        print("moka-rt train: needs torch: pip install 'moka-rt[policy,dataset]'", file=sys.stderr)
+        return 2
+    from moka_rt.dataset import DatasetError, DatasetReader
+    from moka_rt.policy.checkpoint import save_checkpoint
+    from moka_rt.policy.data import DemonstrationSet
+    from moka_rt.policy.model import PolicyConfig
+    from moka_rt.policy.plot import draw_loss_plot
+    from moka_rt.policy.train import TrainConfig, train_policy
+
+    try:
+        reader = DatasetReader(args.dataset)
+        cameras = tuple(c for c in args.cameras.split(",") if c) or reader.cameras
+        policy_config = PolicyConfig(
+            cameras=cameras,
+            image_size=args.image_size,
+            state_dim=len(reader.spec.state_names),
+            action_dim=len(reader.spec.action_names),
+        )
+        started = time.perf_counter()
+        data = DemonstrationSet.from_dataset(args.dataset, policy_config)
+        print(
+            f"dataset {args.dataset}: {data.episodes} episodes, {len(data)} frames, cameras "
+            f"{', '.join(cameras)} (loaded in {time.perf_counter() - started:.1f} s)"
+        )
+        config = TrainConfig(
+            steps=args.steps,
+            batch_size=args.batch,
+            learning_rate=args.lr,
+            seed=args.seed,
+            threads=args.threads,
+        )
+        result = train_policy(data, policy_config, config, progress=_ProgressLine())
+    except (DatasetError, PolicyError, ValueError) as exc:
+        print(f"moka-rt train: {exc}", file=sys.stderr)
+        return 1
+    summary = result.summary()
+    training = {
+        **summary,
+        "dataset": str(args.dataset),
+        "episodes": data.episodes,
+        "frames": len(data),
+        "batch_size": config.batch_size,
+        "learning_rate": config.learning_rate,
+        "threads": config.threads,
+    }
+    save_checkpoint(args.out, result.model, data.normalization, training)
+    plot = draw_loss_plot(result.losses, loss_plot_path(args.out), title=f"{args.out.name} loss")
+    print(
+        f"trained {summary['steps']} steps in {summary['seconds']:.1f} s: loss "
+        f"{summary['first_loss']:.4f} -> {summary['final_loss']:.4f}; wrote {args.out} and {plot}"
+    )
+    return 0
