@@ -99,7 +99,7 @@ def test_wrong_keypoint_is_a_reasoning_failure_and_the_retry_succeeds(tmp_path):
 class _GarbageVLM(http.server.BaseHTTPRequestHandler):
     """An OpenAI-compatible endpoint: a valid plan, then motion replies that never validate."""
 
-    def do_POST(self) -> None:  # noqa: N802 - http.server's naming
+    def do_POST(self) -> None:
         body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
         text = json.dumps(body)
         if "grasp_keypoint" in text:

@@ -154,14 +154,13 @@ async def client(port: int, n: int, count: int) -> None:
     bus = Bus.open(client_conf(port), asyncio.get_running_loop())
     ctx = ActorContext(name="client", group="bench", bus=bus, keys=Keys(NS), clock=RealtimeClock())
     await ctx.wait_for_actors(["server"], timeout=10)
-    # Interleave blocks of raw and actor calls so that machine noise hits both alike.
+    # Alternate raw and actor calls one by one, so that machine noise hits both alike.
     raw_calls(session, 50)  # warm-up
     await actor_calls(ctx, 50)
     raw_parts, act_parts = [], []
-    block = 50
-    for _ in range(max(1, n // block)):
-        raw_parts.append(raw_calls(session, block))
-        act_parts.append(await actor_calls(ctx, block))
+    for _ in range(n):
+        raw_parts.append(raw_calls(session, 1))
+        act_parts.append(await actor_calls(ctx, 1))
     raw_call, act_call = np.concatenate(raw_parts), np.concatenate(act_parts)
     raw_lat = raw_stream(session, count)
     act_lat = await actor_stream(ctx, count)
