@@ -409,17 +409,17 @@ class EpisodeRunner:
             raise StageFailure("execution_failure", f"motion {result.status}: {result.reason}")
         self.holding = subtask.object_grasped if (grasp is not None and keep_holding) else ""
 
-        self.stage(k, a, f"subtask {k}: checking")
+        self.stage(k, a, f"subtask {k}: checking ({self.cfg.check})")
         t = time.perf_counter()
-        check = await self.call("sim", "check", msgs.SubtaskIndex(index=index), msgs.CheckReply)
+        success = await self._check(index, subtask, marks, rec)
         timings["check_s"] = time.perf_counter() - t
-        rec.checked = check.success
+        rec.checked = success
         if misjudged:
             raise StageFailure(
                 "reasoning_failure",
                 "reply misses the ground truth: " + "; ".join(rec.judged_problems),
             )
-        if not check.success:
+        if not success:
             self.holding = ""
             raise StageFailure("execution_failure", "the subtask's success check is false")
         rec.outcome = "success"
@@ -442,6 +442,36 @@ class EpisodeRunner:
                 markset=marks.markset,
             )
         )
+
+    async def _check(
+        self, index: int, subtask: msgs.PlannedSubtask, marks: msgs.MarksReply, rec: AttemptRecord
+    ) -> bool:
+        """The simulator's predicate, or a VLM's yes/no on the before and after images."""
+        if self.cfg.check == "sim":
+            reply = await self.call("sim", "check", msgs.SubtaskIndex(index=index), msgs.CheckReply)
+            return reply.success
+        from moka_rt.perception import encode_png
+
+        if not self.holding:
+            await self.neutral(self._safe_z_hint())
+        after = await self.call("sim", "capture", msgs.CaptureRequest(), msgs.CameraFrame)
+        answer = await self.goal_result(
+            "reasoning",
+            "check",
+            msgs.CheckQuery(
+                subtask_index=index,
+                instruction=subtask.instruction,
+                before_png=encode_png(marks.frame.rgb.to_numpy()),
+                after_png=encode_png(after.rgb.to_numpy()),
+            ),
+            msgs.CheckAnswer,
+            self.cfg.motion_timeout_s,
+        )
+        rec.timings["check_vlm_s"] = answer.latency_s
+        if answer.error:
+            raise StageFailure("execution_failure", f"VLM check failed: {answer.error}")
+        rec.check_reason = answer.reason
+        return answer.success
 
     async def _judge(
         self,
@@ -543,6 +573,9 @@ class EpisodeRunner:
             safe_z = safe_height(
                 frame.depth, frame.intrinsics, frame.extrinsics, margin=self.cfg.safe_margin
             )
+            if held and hasattr(self, "_last_safe_z"):
+                # The arm and the held tool are in this frame: its highest surface is the arm.
+                safe_z = self._last_safe_z
             self._last_safe_z = safe_z
             state = self.states.latest()
             start_yaw = 0.0

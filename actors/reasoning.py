@@ -47,6 +47,12 @@ class ReasoningActor(Actor[ReasoningConfig]):
         self.backend = make_backend(self.config.vlm)
         self.ctx.serve_goal("plan", self.plan, msgs.PlanRequest)
         self.ctx.serve_goal("motion", self.motion, msgs.MotionQuery)
+        self.ctx.serve_goal("check", self.check, msgs.CheckQuery)
+        if not self.config.hierarchy:
+            raise ValueError(
+                "reasoning.hierarchy = false (the single-query ablation) is not "
+                "supported by the orchestrator yet; use the default true"
+            )
         self.ctx.event(
             "vlm",
             f"VLM backend {self.config.vlm.backend}"
@@ -175,6 +181,47 @@ class ReasoningActor(Actor[ReasoningConfig]):
             )
         return msgs.MotionAnswer(
             reply=reply,
+            text=text,
+            attempts=attempts,
+            backend=answer.backend if answer else self._backend(),
+            model=answer.model if answer else cfg.vlm.model,
+            latency_s=latency,
+            error=error,
+        )
+
+    async def check(self, req: msgs.CheckQuery, goal: GoalContext) -> msgs.CheckAnswer:
+        from moka_rt.reasoning.oracle import OracleContext
+        from moka_rt.reasoning.prompting import check_request
+        from moka_rt.reasoning.replies import parse_check
+        from moka_rt.reasoning.vlm.base import VLMError
+
+        cfg = self.config
+        request = check_request(req.instruction, req.before_png, req.after_png)
+        if cfg.vlm.backend == "oracle":
+            truth = await self.ctx.call(
+                cfg.sim_actor,
+                "check",
+                msgs.SubtaskIndex(index=req.subtask_index),
+                msgs.CheckReply,
+                timeout=cfg.call_timeout_s,
+            )
+            request = _with_context(request, OracleContext.for_check(truth.success))
+        try:
+            verdict, text, attempts, latency, answer, error = await self._ask(request, parse_check)
+        except VLMError as exc:
+            return msgs.CheckAnswer(
+                success=False,
+                reason="",
+                text="",
+                attempts=0,
+                backend=self._backend(),
+                model=cfg.vlm.model,
+                latency_s=0.0,
+                error=f"VLM: {exc}",
+            )
+        return msgs.CheckAnswer(
+            success=bool(verdict and verdict.success),
+            reason=verdict.reason if verdict else "",
             text=text,
             attempts=attempts,
             backend=answer.backend if answer else self._backend(),

@@ -100,24 +100,26 @@ class SimActor(Actor[SimConfig]):
             self.log.warning("ignored robot/command seq %d: %s", cmd.seq, exc)
 
     async def _advance(self, start_ns: int, end_ns: int) -> None:
-        """Step the world from ``start_ns`` to ``end_ns`` in state-rate chunks."""
+        """Step the world from ``start_ns`` to ``end_ns`` in state-rate chunks, each its own job
+        on the world thread, so a capture or segmentation request waits one chunk at most."""
         chunk_ns = int(NS / self.config.state_hz)
         now = start_ns
 
-        def run() -> list[msgs.RobotState]:
+        def chunk(first: bool) -> msgs.RobotState:
             nonlocal now
-            out = []
-            self._apply_command(now)
-            while now < end_ns:
-                dt = min(chunk_ns, end_ns - now)
-                self.world.step(dt / NS)
-                now += dt
-                self._seq += 1
-                out.append(self.wire.robot_state(self.world.robot_state(), now, self._seq))
-            return out
+            if first:
+                self._apply_command(now)
+            dt = min(chunk_ns, end_ns - now)
+            self.world.step(dt / NS)
+            now += dt
+            self._seq += 1
+            return self.wire.robot_state(self.world.robot_state(), now, self._seq)
 
-        for state in await self._in_world(run):
+        first = True
+        while now < end_ns:
+            state = await self._in_world(lambda f=first: chunk(f))
             self.ctx.publish("robot/state", state)
+            first = False
 
     async def run(self) -> None:
         self._applied_stamp = -1

@@ -290,6 +290,26 @@ class MotionAnswer(Msg):
     error: str = ""
 
 
+class CheckQuery(Msg):
+    """A VLM yes/no success check of subtask ``subtask_index`` on before/after images."""
+
+    subtask_index: int
+    instruction: str
+    before_png: bytes
+    after_png: bytes
+
+
+class CheckAnswer(Msg):
+    success: bool
+    reason: str
+    text: str
+    attempts: int
+    backend: str
+    model: str
+    latency_s: float
+    error: str = ""
+
+
 # ---------------------------------------------------------------------------------------------
 # Perception (``<ns>/rpc/perception/marks``)
 

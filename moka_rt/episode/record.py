@@ -32,6 +32,8 @@ class AttemptRecord(msgspec.Struct, kw_only=True, omit_defaults=False):
     motion_status: str = ""
     motion_reason: str = ""
     checked: bool | None = None
+    check_reason: str = ""
+    """The VLM's reason, when a VLM did the success check."""
     marks_image: str = ""
     affordance_image: str = ""
     timings: dict[str, float] = {}

@@ -47,6 +47,9 @@ class ExecutionStatus(StrEnum):
 
 _Failure = tuple[ExecutionStatus, str]
 
+FREE_SPACE_PHASES = frozenset({"pre_grasp", "transport", "lift", "retreat", "neutral"})
+"""Phases with nothing in contact, where only the fingertip position is tracked strictly."""
+
 
 @dataclass(frozen=True)
 class TrackingConfig:
@@ -157,6 +160,9 @@ class MotionExecutor:
             self._sent.popleft()
         deviation = _distance_to_polyline(position, np.array([p for _, p, _ in self._sent]))
         yaw_deviation = min(abs(wrap_angle(y - yaw)) for _, _, y in self._sent)
+        if str(self._command.phase) in FREE_SPACE_PHASES:
+            # Away from contact a wrist that turns slower than planned harms nothing.
+            yaw_deviation = 0.0
         failure = (
             self._check_tracking(now_s, deviation, yaw_deviation)
             or self._check_stall(now_s, position, lag)
