@@ -91,11 +91,24 @@ def test_phases_and_gripper_in_order():
     assert all(isinstance(p.phase, Phase) for p in poses)
     cfg = PathConfig()
     grippers = [p.gripper for p in poses]
-    assert grippers[:2] == [cfg.open_width] * 2
+    opening = min(cfg.open_width, GRASP.width + 2 * cfg.grasp_margin)
+    assert grippers[:2] == [opening] * 2
     assert grippers[2:8] == [cfg.closed_width] * 6
-    assert grippers[8:] == [cfg.open_width] * 2
+    assert grippers[8:] == [min(cfg.open_width, GRASP.width + cfg.release_margin)] * 2
     assert np.allclose(poses[1].position, GRASP.position)
     assert poses[0].position[2] >= SAFE_Z and poses[-1].position[2] >= SAFE_Z
+
+
+def test_jaws_open_only_as_wide_as_the_grasp_needs():
+    thin = Grasp(GRASP.position, GRASP.yaw, width=0.009)
+    poses = plan_path(_sweep(), thin, safe_z=SAFE_Z)
+    by_phase = {p.phase: p for p in poses}
+    cfg = PathConfig()
+    assert by_phase["descend"].gripper == pytest.approx(0.009 + 2 * cfg.grasp_margin)
+    assert by_phase["release"].gripper == pytest.approx(0.009 + cfg.release_margin)
+    wide = Grasp(GRASP.position, GRASP.yaw, width=0.07)
+    assert plan_path(_sweep(), wide, safe_z=SAFE_Z)[0].gripper == cfg.open_width
+    assert by_phase["lift"].max_speed == cfg.lift_speed
 
 
 def test_carried_tool_clears_the_safe_height():

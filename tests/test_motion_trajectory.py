@@ -117,11 +117,12 @@ def test_gripper_steps_when_the_motion_to_a_pose_starts_and_holding_after_close(
     mid_close = arrivals[index["close"]] + 0.5 * path[index["close"]].settle_s
     assert trajectory.sample(mid_close).gripper == 0.0
     assert not trajectory.sample(mid_close).holding
-    assert trajectory.sample(arrivals[index["descend"]] - 0.05).gripper == 0.08
+    assert trajectory.sample(arrivals[index["descend"]] - 0.05).gripper == path[0].gripper
     assert trajectory.sample(arrivals[index["lift"]] - 0.05).holding
     assert trajectory.sample(arrivals[index["target"]]).holding
     assert not trajectory.sample(arrivals[index["release"]]).holding
-    assert trajectory.sample(arrivals[index["release"]]).gripper == 0.08
+    assert trajectory.sample(arrivals[index["release"]]).gripper == path[index["release"]].gripper
+    assert path[index["release"]].gripper > 0.0
 
 
 def test_command_stream_at_5_hz_ends_on_the_final_pose():

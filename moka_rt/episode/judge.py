@@ -4,7 +4,8 @@ In simulation a reply counts as a reasoning failure when its chosen points miss 
 ground-truth parts: a keypoint lifted farther than ``keypoint_tolerance`` (horizontally) from
 its ground-truth point, a keypoint given where the truth has none or missing where it has one,
 or a waypoint tile more than ``tile_tolerance`` tiles away from the tile that holds the
-ground-truth waypoint.
+ground-truth waypoint. A ground-truth target that is a free point (nothing unattached was
+marked, e.g. "lift the tool") cannot be named by a keypoint: its absence is no mistake.
 """
 
 from __future__ import annotations
@@ -36,6 +37,10 @@ def _tile_distance(grid: TileGrid, a: str, b: str) -> int:
     return round(max(col, row))
 
 
+def _has_unattached_marks(markset: msgs.MarkSet) -> bool:
+    return any(mark.label.startswith("Q") for mark in markset.marks)
+
+
 def judge_reply(
     reply: msgs.MotionReply,
     lifted: Affordance3D,
@@ -63,6 +68,8 @@ def judge_reply(
         ):
             continue
         if expected is None:
+            continue
+        if chosen is None and name == "target" and not _has_unattached_marks(markset):
             continue
         if chosen is None:
             problems.append(

@@ -9,6 +9,14 @@ function or grasp keypoint). When both waypoints share a tile there is no horizo
 both sit over the anchor (inside their tile). Heights: ``same`` is the anchor's height,
 ``above`` that plus ``above_offset``.
 
+Putting an object down (``target_angle`` ``downward`` with the grasp keypoint as the function
+keypoint) moves the object itself onto the target, and what must arrive there is the object's
+bottom, not the marked point on its top: the function point is then lowered to the surface the
+object stands on (the median height of a ring of pixels around its mask) under the centre of
+its mask, so the object arrives centred on the target whatever part of it was grasped; the
+target is raised by ``place_clearance`` so the object is let go just above the surface it is
+put on.
+
 This is MOKA's tile semantics made deterministic: a tile is a region, and the point taken in it
 is the one that best continues the motion through the target (``waypoint_mode = "nearest"``);
 ``"sample"`` draws a pixel uniformly in the tile as the paper describes, ``"centre"`` takes the
@@ -43,6 +51,10 @@ class LiftingConfig:
     follow_distance: float = 0.12
     """How far past the anchor the post-contact point is sought, along the motion."""
     waypoint_mode: WaypointMode = "nearest"
+    place_clearance: float = 0.012
+    """When putting an object down: its bottom stops this far above the target surface."""
+    support_ring_px: int = 6
+    """Width of the ring around an object's mask whose height is the surface it stands on."""
 
 
 @dataclass(frozen=True)
@@ -115,6 +127,42 @@ def _tile_centre_world(grid: TileGrid, tile: str, frame: DepthFrame) -> np.ndarr
     return deproject(centre, frame.depth, frame.intrinsics, frame.extrinsics, mask=in_tile)
 
 
+def _mask_centre_xy(mask: np.ndarray, frame: DepthFrame) -> np.ndarray:
+    """World xy of the centroid of ``mask``'s pixels, lifted with their own depth."""
+    rows, cols = np.nonzero(mask & np.isfinite(frame.depth) & (frame.depth > 0))
+    return _world_points(rows, cols, frame)[:, :2].mean(axis=0)
+
+
+def _world_points(rows: np.ndarray, cols: np.ndarray, frame: DepthFrame) -> np.ndarray:
+    K, T = frame.intrinsics, frame.extrinsics
+    z = frame.depth[rows, cols]
+    camera = np.stack([(cols - K[0, 2]) / K[0, 0] * z, (rows - K[1, 2]) / K[1, 1] * z, z], 1)
+    return camera @ T[:3, :3].T + T[:3, 3]
+
+
+def support_height(mask: np.ndarray, frame: DepthFrame, ring_px: int) -> float | None:
+    """World height of the surface around ``mask`` (the median of a ``ring_px`` wide ring),
+    ``None`` when the ring has no valid depth."""
+    import cv2
+
+    inside = mask.astype(np.uint8)
+    kernel = np.ones((2 * ring_px + 1, 2 * ring_px + 1), np.uint8)
+    ring = (cv2.dilate(inside, kernel) > 0) & (inside == 0)
+    rows, cols = np.nonzero(ring & np.isfinite(frame.depth) & (frame.depth > 0))
+    if len(rows) == 0 or not np.any(mask):
+        return None
+    return float(np.median(_world_points(rows, cols, frame)[:, 2]))
+
+
+def _putting_down(reply: msgs.MotionReply) -> bool:
+    return bool(
+        reply.target_angle == "downward"
+        and reply.grasp_keypoint
+        and reply.target_keypoint
+        and reply.function_keypoint == reply.grasp_keypoint
+    )
+
+
 def lift_affordance(
     reply: msgs.MotionReply,
     markset: msgs.MarkSet,
@@ -136,6 +184,13 @@ def lift_affordance(
     grasp = point(reply.grasp_keypoint)
     function = point(reply.function_keypoint)
     target = point(reply.target_keypoint)
+    if _putting_down(reply) and function is not None and target is not None:
+        grasped = _mark(markset, reply.grasp_keypoint).object
+        mask = masks.get(grasped)
+        bottom = None if mask is None else support_height(mask, frame, cfg.support_ring_px)
+        if bottom is not None:
+            function = np.array([*_mask_centre_xy(mask.astype(bool), frame), bottom])
+            target = target + np.array([0.0, 0.0, cfg.place_clearance])
     anchor = next((p for p in (target, function, grasp) if p is not None), None)
     pre = post = None
     if reply.pre_contact_tile or reply.post_contact_tile:

@@ -29,8 +29,9 @@ class AntipodalConfig:
     """Free space wanted between an open jaw and the object on each side."""
     depth_offset: float = 0.02
     """How far below the top surface the fingertip centre goes."""
-    table_clearance: float = 0.004
-    """The fingertip centre stays at least this high above the table."""
+    table_clearance: float = 0.0125
+    """The fingertip centre stays at least this high above the table: the Panda's pads reach
+    9 mm below it, and the simulated arm clips fingertip targets at 12 mm."""
     box_margin_px: int = 10
     """Edges this far outside the box still count (a box drawn slightly too tight)."""
     edge_jump: float = 0.004

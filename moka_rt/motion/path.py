@@ -81,12 +81,23 @@ class PathConfig:
 
     open_width: float = 0.08
     closed_width: float = 0.0
-    close_settle_s: float = 0.8
+    close_settle_s: float = 1.3
+    """Time to hold still while the jaws close: a Panda hand closes at about 0.1 m/s, so a full
+    0.08 m stroke onto a thin part takes most of a second, and the squeeze needs a moment more."""
     release_settle_s: float = 0.5
+    grasp_margin: float = 0.012
+    """Before a grasp the jaws open to the grasp width plus twice this (at most ``open_width``):
+    a jaw opened wide lands on the neighbouring part of the object (the other bar of a pair of
+    glasses) instead of beside the part to grasp."""
+    release_margin: float = 0.03
+    """When letting go, the jaws open to the grasp width plus this, not fully: fingers that
+    open wide inside a container push on its walls and can drag it along on the way up."""
     descend_speed: float = 0.08
     """Speed of the last approach to a grasp and to a waypoint from safe height."""
     contact_speed: float = 0.10
     """Speed while the function point moves from pre-contact through target to post-contact."""
+    lift_speed: float = 0.12
+    """Fingertip speed while lifting a freshly grasped object."""
     retreat_height: float = 0.10
     yaw_limits: tuple[float, float] = (-2.0, 3.4)
     """Hand yaws (rad) the arm reaches pointing down. For the Panda, yaw ~ pi/4 - q7 + q1 with
@@ -155,17 +166,30 @@ def _grasp_path(
     hang = max(0.0, -offset_world[2])  # how far the function point hangs below the fingertip
     g = grasp.position
     above = max(safe_z, g[2] + approach)
+    opening = min(cfg.open_width, grasp.width + 2 * cfg.grasp_margin)
     poses = [
-        PathPose(np.array([g[0], g[1], above]), grasp_yaw, cfg.open_width, Phase.PRE_GRASP),
-        PathPose(g, grasp_yaw, cfg.open_width, Phase.DESCEND, max_speed=cfg.descend_speed),
+        PathPose(np.array([g[0], g[1], above]), grasp_yaw, opening, Phase.PRE_GRASP),
+        PathPose(g, grasp_yaw, opening, Phase.DESCEND, max_speed=cfg.descend_speed),
         PathPose(g, grasp_yaw, cfg.closed_width, Phase.CLOSE, settle_s=cfg.close_settle_s),
-        PathPose(np.array([g[0], g[1], above + hang]), grasp_yaw, cfg.closed_width, Phase.LIFT),
+        PathPose(
+            np.array([g[0], g[1], above + hang]),
+            grasp_yaw,
+            cfg.closed_width,
+            Phase.LIFT,
+            max_speed=cfg.lift_speed,
+        ),
     ]
     waypoints = aff.waypoints()
     if not waypoints:
-        return poses + _release_and_retreat(aff.release, poses[-1], safe_z, hang, cfg, False)
+        release_width = min(cfg.open_width, grasp.width + cfg.release_margin)
+        return poses + _release_and_retreat(
+            aff.release, poses[-1], safe_z, hang, cfg, False, release_width
+        )
     poses += _visit(waypoints, offset_hand, carry_yaw, above + hang, cfg)
-    return poses + _release_and_retreat(aff.release, poses[-1], safe_z, hang, cfg, True)
+    release_width = min(cfg.open_width, grasp.width + cfg.release_margin)
+    return poses + _release_and_retreat(
+        aff.release, poses[-1], safe_z, hang, cfg, True, release_width
+    )
 
 
 def _push_path(
@@ -214,17 +238,22 @@ def _visit(
 
 
 def _release_and_retreat(
-    release: bool, last: PathPose, safe_z: float, hang: float, cfg: PathConfig, retreat: bool
+    release: bool,
+    last: PathPose,
+    safe_z: float,
+    hang: float,
+    cfg: PathConfig,
+    retreat: bool,
+    release_width: float | None = None,
 ) -> list[PathPose]:
     poses = []
+    width = cfg.open_width if release_width is None else release_width
     if release:
-        poses.append(
-            PathPose(last.position, last.yaw, cfg.open_width, Phase.RELEASE, cfg.release_settle_s)
-        )
+        poses.append(PathPose(last.position, last.yaw, width, Phase.RELEASE, cfg.release_settle_s))
         hang = 0.0
     if retreat or release:
         up = max(last.position[2] + cfg.retreat_height, safe_z + hang)
-        gripper = cfg.open_width if release else last.gripper
+        gripper = width if release else last.gripper
         top = np.array([last.position[0], last.position[1], up])
         poses.append(PathPose(top, last.yaw, gripper, Phase.RETREAT))
     return poses

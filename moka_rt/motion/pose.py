@@ -36,7 +36,14 @@ def top_down_quaternion(yaw: float) -> np.ndarray:
 
 
 def yaw_from_quaternion(quaternion: np.ndarray) -> float:
-    """Yaw of a (near) top-down hand from its quaternion (w, x, y, z): the heading of its x
-    axis in the world's xy plane."""
-    w, x, y, z = (float(q) for q in quaternion)
-    return math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+    """Yaw of the top-down hand pose nearest to the hand's orientation (w, x, y, z).
+
+    For a top-down hand this is the heading of its x axis in the world's xy plane. For a tilted
+    hand (e.g. at a neutral pose with the fingers pointing forward) the x axis can point nearly
+    straight up, and its heading says nothing: the top-down pose ``Rz(yaw) Rx(pi)`` that needs
+    the least rotation is ``(0, cos(yaw/2), sin(yaw/2), 0)`` with ``yaw = 2 atan2(y, x)``.
+    """
+    _, x, y, _ = (float(q) for q in quaternion)
+    if abs(x) < 1e-9 and abs(y) < 1e-9:
+        return 0.0
+    return wrap_angle(2 * math.atan2(y, x))

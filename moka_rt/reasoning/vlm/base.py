@@ -151,6 +151,23 @@ def canonical_request(request: VLMRequest) -> dict[str, Any]:
     }
 
 
+def text_digest(canonical: dict[str, Any]) -> str:
+    """sha256 (hex) of a canonical request with every image reduced to a placeholder: the same
+    question about a different picture (a replay's fallback when frames differ slightly)."""
+    stripped = {
+        "purpose": canonical["purpose"],
+        "messages": [
+            {
+                "role": m["role"],
+                "parts": [p if "text" in p else {"image": True} for p in m["parts"]],
+            }
+            for m in canonical["messages"]
+        ],
+    }
+    text = json.dumps(stripped, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def request_digest(request: VLMRequest) -> str:
     """sha256 (hex) of the canonical request: what a replay looks a reply up by."""
     canonical = json.dumps(canonical_request(request), sort_keys=True, separators=(",", ":"))

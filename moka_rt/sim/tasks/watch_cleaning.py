@@ -52,13 +52,14 @@ class WatchCleaning(SceneTask):
         Subtask(
             instruction="Press the power button of the ultrasonic cleaner.",
             object_grasped="",
-            object_unattached="cleaner",
+            object_unattached="power_button",
             motion_direction="move down onto the button and press it",
         ),
     )
     aliases = {  # noqa: RUF012
         "watch": ("wristwatch", "wrist watch"),
         "cleaner": ("ultrasonic cleaner", "cleaning machine", "ultrasonic bath"),
+        "power_button": ("power button", "button", "cleaner button"),
     }
     distractor_slots = ((-0.13, 0.15), (0.16, -0.2), (-0.16, 0.02))
 
@@ -124,7 +125,7 @@ class WatchCleaning(SceneTask):
         add_geom(
             cleaner, "cleaner/panel", BOX, PANEL_HALF, (panel_x, 0, pz), (0.3, 0.32, 0.36, 1.0)
         )
-        button = cleaner.add_body(name="cleaner_button", pos=[panel_x, 0, 2 * pz])
+        button = cleaner.add_body(name="power_button", pos=[panel_x, 0, 2 * pz])
         slide = button.add_joint(
             name="cleaner/button_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, -1]
         )
@@ -142,7 +143,7 @@ class WatchCleaning(SceneTask):
         )
         add_part(button, "cleaner/button", (0, 0, BUTTON_PROTRUSION))
         # The button slides into the panel; only the joint limit stops it.
-        spec.add_exclude(bodyname1="cleaner", bodyname2="cleaner_button")
+        spec.add_exclude(bodyname1="cleaner", bodyname2="power_button")
 
     def button_travel(self, data: mujoco.MjData) -> float:
         """How far (m) the button is pushed in."""

@@ -1,0 +1,106 @@
+"""Lifting a reply to 3D: putting an object down brings its bottom, centred, onto the target."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from moka_rt import msgs
+from moka_rt.episode.judge import judge_reply
+from moka_rt.episode.lifting import DepthFrame, LiftingConfig, lift_affordance, support_height
+from moka_rt.motion.affordance import Affordance3D
+from moka_rt.sim.tasks.base import GroundTruthAffordance
+
+W, H = 160, 120
+F = 200.0
+CAMERA_Z = 1.0
+"""A camera looking straight down from 1 m onto a table at z = 0."""
+K = np.array([[F, 0, W / 2], [0, F, H / 2], [0, 0, 1.0]])
+T = np.array([[1.0, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, CAMERA_Z], [0, 0, 0, 1]])
+
+
+def _scene() -> tuple[DepthFrame, dict[str, np.ndarray]]:
+    """A 4 cm tall block (pixels 30..50 x 50..70) and a 1 cm deep tray floor elsewhere."""
+    depth = np.full((H, W), CAMERA_Z, dtype=np.float32)
+    block = np.zeros((H, W), bool)
+    block[50:70, 30:50] = True
+    depth[block] = CAMERA_Z - 0.04
+    tray = np.zeros((H, W), bool)
+    tray[40:80, 100:140] = True
+    depth[tray] = CAMERA_Z - 0.01
+    return DepthFrame(depth, K, T), {"block": block, "tray": tray}
+
+
+def _markset() -> msgs.MarkSet:
+    marks = [
+        msgs.Mark(label="P1", x=32, y=52, object="block"),
+        msgs.Mark(label="Q1", x=120, y=60, object="tray"),
+    ]
+    tiles = [
+        msgs.Tile(name=f"{c}{r}", x0=i * 32, y0=(5 - r) * 24, x1=(i + 1) * 32, y1=(6 - r) * 24)
+        for i, c in enumerate("abcde")
+        for r in range(1, 6)
+    ]
+    return msgs.MarkSet(width=W, height=H, marks=marks, grid_rows=5, grid_cols=5, tiles=tiles)
+
+
+def test_support_height_is_the_surface_around_the_mask():
+    frame, masks = _scene()
+    assert support_height(masks["block"], frame, 4) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_putting_down_moves_the_bottom_of_the_object_centred_onto_the_target():
+    frame, masks = _scene()
+    reply = msgs.MotionReply(
+        grasp_keypoint="P1",
+        function_keypoint="P1",
+        target_keypoint="Q1",
+        pre_contact_tile="d3",
+        post_contact_tile="d3",
+        pre_contact_height="above",
+        target_angle="downward",
+    )
+    cfg = LiftingConfig()
+    aff = lift_affordance(reply, _markset(), masks, frame, config=cfg)
+    assert aff.grasp[2] == pytest.approx(0.04, abs=1e-6)
+    # The function point is the block's bottom under the centre of its mask, not the marked corner.
+    centre = (np.array([39.5, 59.5]) - K[:2, 2]) / F * (CAMERA_Z - 0.04) * np.array([1, -1])
+    assert np.allclose(aff.function[:2], centre, atol=1e-6)
+    assert aff.function[2] == pytest.approx(0.0, abs=1e-6)
+    assert aff.target[2] == pytest.approx(0.01 + cfg.place_clearance, abs=1e-6)
+    assert aff.pre_contact[2] == pytest.approx(aff.target[2] + cfg.above_offset, abs=1e-6)
+
+
+def test_a_distinct_function_keypoint_is_kept():
+    frame, masks = _scene()
+    reply = msgs.MotionReply(
+        grasp_keypoint="P1", function_keypoint="", target_keypoint="Q1", target_angle="downward"
+    )
+    aff = lift_affordance(reply, _markset(), masks, frame)
+    assert aff.function is None
+    assert aff.target[2] == pytest.approx(0.01, abs=1e-6)
+
+
+def test_a_free_target_without_unattached_marks_is_no_mistake():
+    markset = _markset()
+    markset.marks = [m for m in markset.marks if m.label.startswith("P")]
+    reply = msgs.MotionReply(grasp_keypoint="P1", target_angle="upward")
+    lifted = Affordance3D(
+        grasp=np.array([-0.04, 0.04, 0.04]),
+        function=None,
+        target=None,
+        pre_contact=None,
+        post_contact=None,
+        target_angle="upward",
+    )
+    truth = GroundTruthAffordance(
+        grasp=np.array([-0.04, 0.04, 0.04]),
+        function=None,
+        target=np.array([-0.04, 0.04, 0.14]),
+        pre_contact=None,
+        post_contact=None,
+        target_angle="upward",
+    )
+    assert judge_reply(reply, lifted, truth, markset, K, T) == []
+    markset.marks = _markset().marks
+    assert judge_reply(reply, lifted, truth, markset, K, T)
