@@ -171,3 +171,47 @@ async def test_a_reply_that_never_validates_ends_cleanly_with_the_robot_at_rest(
     final = states[-1]
     assert max(abs(v) for v in final.joint_velocities) < 0.05
     assert np.abs(np.array(final.joint_positions) - PANDA_NEUTRAL).max() < 0.05
+
+
+def test_replay_reproduces_a_recorded_episode(tmp_path):
+    record = tmp_path / "transcript.jsonl"
+    first = tmp_path / "first"
+    first.mkdir()
+    run = subprocess.run(
+        episode_args(
+            first,
+            "drawer_closing",
+            free_port(),
+            f'reasoning.vlm.record="{record}"',
+            "orchestrator.video_hz=0",
+        ),
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stdout[-2000:]
+    second = tmp_path / "second"
+    second.mkdir()
+    run = subprocess.run(
+        episode_args(
+            second,
+            "drawer_closing",
+            free_port(),
+            'reasoning.vlm.backend="replay"',
+            f'reasoning.vlm.replay="{record}"',
+            "orchestrator.video_hz=0",
+        ),
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stdout[-2000:]
+    _, recorded = only_episode(first)
+    _, replayed = only_episode(second)
+    assert replayed.vlm_backend == "replay of oracle"
+    assert replayed.plan_text == recorded.plan_text
+    texts = [a.reply_text for s in recorded.subtasks for a in s.attempts]
+    assert [a.reply_text for s in replayed.subtasks for a in s.attempts] == texts
+    assert "api_key" not in record.read_text().lower()
