@@ -67,7 +67,9 @@ async def test_grasps_on_the_perfume_nearest_its_keypoint(tmp_path):
                 chosen = reply.grasps[reply.selected]
                 assert np.linalg.norm(np.array(chosen.position[:2]) - perfume[:2]) < 0.05
                 assert 0.005 < chosen.width < 0.08
-                far = msgspec_replace(request, keypoint=(perfume + [0.0, 0.3, 0.0]).tolist())
+                far = msgspec_replace(
+                    request, keypoint=(perfume + np.array([0.0, 0.3, 0.0])).tolist()
+                )
                 missed = await ctx.call("grasping", "propose", far, msgs.GraspReply, timeout=30)
                 assert missed.selected == -1 and "nearest" in missed.selection_error
 
