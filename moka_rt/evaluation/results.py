@@ -203,7 +203,7 @@ def failure_chart(
                 )
             )
     image = np.full((height, width, 3), 255, np.uint8)
-    left, bottom, top = 60, height - 110, 40
+    left, bottom, top = 60, height - 125, 40
     span = (width - left - 20) / max(1, len(bars))
     for k in range(0, 11, 2):
         y = int(bottom - (bottom - top) * k / 10)
