@@ -50,6 +50,9 @@ class EpisodeRunner:
         self.states = states
         self.goal = goal
         self.holding = ""
+        self.held_grasp: Any = None
+        self.held_view: tuple[msgs.MarksReply, msgs.GroundTruth | None] | None = None
+        self._next_view: tuple[msgs.MarksReply, msgs.GroundTruth | None] | None = None
         self.video_frames: list[np.ndarray] = []
         self._video_task: asyncio.Task[None] | None = None
 
@@ -213,12 +216,15 @@ class EpisodeRunner:
             for attempt in range(1, self.cfg.attempts + 1):
                 rec = AttemptRecord(attempt=attempt)
                 sub.attempts.append(rec)
-                await self._attempt(index, subtask, rec, folder, keep)
+                await self._attempt(index, subtask, rec, folder, keep, nxt)
                 sub.outcome = rec.outcome
                 await self._write(record, folder)
                 if rec.outcome == "success":
                     break
+                if self.holding or (keep and rec.grasp is not None):
+                    await self._put_down()
                 self.holding = ""
+                self.held_view = self.held_grasp = None
             if sub.outcome != "success":
                 self.ctx.event(
                     "subtask",
@@ -237,11 +243,14 @@ class EpisodeRunner:
         rec: AttemptRecord,
         folder: Path,
         keep_holding: bool,
+        next_subtask: msgs.PlannedSubtask | None = None,
     ) -> None:
         t_start = time.perf_counter()
         timings = rec.timings
         try:
-            await self._attempt_stages(index, subtask, rec, folder, keep_holding, timings)
+            await self._attempt_stages(
+                index, subtask, rec, folder, keep_holding, timings, next_subtask
+            )
         except StageFailure as exc:
             rec.outcome, rec.reason = exc.outcome, exc.reason
         except (CallError, GoalError, TimeoutError) as exc:
@@ -266,6 +275,7 @@ class EpisodeRunner:
         folder: Path,
         keep_holding: bool,
         timings: dict[str, float],
+        next_subtask: msgs.PlannedSubtask | None = None,
     ) -> None:
         from moka_rt.episode.lifting import DepthFrame, LiftingConfig, lift_affordance
         from moka_rt.motion.clearance import safe_height_from_depth
@@ -274,39 +284,36 @@ class EpisodeRunner:
 
         k, a = index + 1, rec.attempt
         held = bool(self.holding and self.holding == subtask.object_grasped)
+        view = self.held_view if held else None
         if not held:
             self.stage(k, a, f"subtask {k}: neutral pose")
             result = await self.neutral(self._safe_z_hint())
             if result.status != "succeeded":
                 raise StageFailure("execution_failure", f"neutral pose: {result.reason}")
-        self.stage(
-            k,
-            a,
-            f"subtask {k}: marks for {subtask.object_grasped or '-'} / "
-            f"{subtask.object_unattached or '-'}",
-        )
         t = time.perf_counter()
-        try:
-            marks = await self.call(
-                "perception",
-                "marks",
-                msgs.MarksRequest(
-                    object_grasped=subtask.object_grasped,
-                    object_unattached=subtask.object_unattached,
-                ),
-                msgs.MarksReply,
-                timeout=self.cfg.marks_timeout_s,
+        if view is not None:
+            # The tool is in the hand, which hides it from the top camera: use the marks taken
+            # before it was grasped (the tool's points are rigid in the hand since then).
+            self.stage(
+                k, a, f"subtask {k}: marks from before the grasp of {subtask.object_grasped}"
             )
-        except CallError as exc:
-            text = str(exc)
-            if "(unknown)" in text or "ObjectNotFound" in text:
-                # The plan names an object the scene does not have: the VLM's mistake.
-                raise StageFailure("reasoning_failure", f"perception: {exc}") from exc
-            if "not visible" in text or "MaskTooSmall" in text:
-                # It was there and is gone or hidden now: the execution moved it.
-                raise StageFailure("execution_failure", f"perception: {exc}") from exc
-            raise
+            marks, truth = view
+        else:
+            self.stage(
+                k,
+                a,
+                f"subtask {k}: marks for {subtask.object_grasped or '-'} / "
+                f"{subtask.object_unattached or '-'}",
+            )
+            marks = await self._marks(subtask)
+            truth = None
         timings["marks_s"] = time.perf_counter() - t
+        self._next_view = None
+        if keep_holding and next_subtask is not None:
+            # Marks for the next subtask now, while the tool still lies in view.
+            t = time.perf_counter()
+            self._next_view = (await self._marks(next_subtask), await self._ground_truth(index + 1))
+            timings["marks_s"] += time.perf_counter() - t
         rec.marks_image = f"subtask{k}_attempt{a}_marks.png"
         write_atomic(folder / rec.marks_image, marks.annotated_png)
 
@@ -322,6 +329,9 @@ class EpisodeRunner:
                 markset=marks.markset,
                 intrinsics=marks.frame.intrinsics,
                 extrinsics=marks.frame.extrinsics,
+                task=self.task,
+                seed=self.seed,
+                ground_truth=truth,
             ),
             msgs.MotionAnswer,
             self.cfg.motion_timeout_s,
@@ -376,7 +386,7 @@ class EpisodeRunner:
         rec.affordance_image = f"subtask{k}_attempt{a}_affordance.png"
         write_atomic(folder / rec.affordance_image, encode_png(picture))
 
-        misjudged = await self._judge(index, reply, affordance, marks, rec)
+        misjudged = await self._judge(index, reply, affordance, marks, rec, truth)
         if misjudged and not self.cfg.execute_misjudged:
             raise StageFailure(
                 "reasoning_failure",
@@ -408,6 +418,9 @@ class EpisodeRunner:
         if result.status != "succeeded":
             raise StageFailure("execution_failure", f"motion {result.status}: {result.reason}")
         self.holding = subtask.object_grasped if (grasp is not None and keep_holding) else ""
+        if self.holding:
+            self.held_grasp = grasp
+            self.held_view = self._next_view
 
         self.stage(k, a, f"subtask {k}: checking ({self.cfg.check})")
         t = time.perf_counter()
@@ -442,6 +455,67 @@ class EpisodeRunner:
                 markset=marks.markset,
             )
         )
+
+    async def _put_down(self) -> None:
+        """Open the hand where it is and move up: a retry starts again from the tool lying in
+        view, not from a tool half hidden in the hand."""
+        state = self.states.latest()
+        if state is None:
+            return
+        from moka_rt.motion.pose import yaw_from_quaternion
+
+        pos = list(state.ee_position)
+        yaw = float(yaw_from_quaternion(np.array(state.ee_quaternion)))
+        path = [
+            msgs.PathPoseMsg(position=pos, yaw=yaw, gripper=0.08, phase="release", settle_s=0.8),
+            msgs.PathPoseMsg(
+                position=[pos[0], pos[1], pos[2] + 0.1], yaw=yaw, gripper=0.08, phase="retreat"
+            ),
+        ]
+        try:
+            await self.goal_result(
+                "controller",
+                "execute",
+                msgs.ExecuteRequest(path=path, label="put the tool down"),
+                msgs.MotionResult,
+                self.cfg.execute_timeout_s,
+            )
+        except (CallError, GoalError) as exc:
+            self.ctx.log.warning("could not put the tool down: %s", exc)
+
+    async def _marks(self, subtask: msgs.PlannedSubtask) -> msgs.MarksReply:
+        try:
+            return await self.call(
+                "perception",
+                "marks",
+                msgs.MarksRequest(
+                    object_grasped=subtask.object_grasped,
+                    object_unattached=subtask.object_unattached,
+                ),
+                msgs.MarksReply,
+                timeout=self.cfg.marks_timeout_s,
+            )
+        except CallError as exc:
+            text = str(exc)
+            if "(unknown)" in text or "ObjectNotFound" in text:
+                # The plan names an object the scene does not have: the VLM's mistake.
+                raise StageFailure("reasoning_failure", f"perception: {exc}") from exc
+            if "not visible" in text or "MaskTooSmall" in text:
+                # It was there and is gone or hidden now: the execution moved it.
+                raise StageFailure("execution_failure", f"perception: {exc}") from exc
+            raise
+
+    async def _ground_truth(self, index: int) -> msgs.GroundTruth | None:
+        """The simulator's ground truth of subtask ``index`` now (None on a real robot)."""
+        if not self.cfg.judge:
+            return None
+        try:
+            return await self.call(
+                "sim", "ground_truth", msgs.SubtaskIndex(index=index), msgs.GroundTruth
+            )
+        except CallError as exc:
+            self.ctx.log.info("no ground truth: %s", exc)
+            return None
 
     async def _check(
         self, index: int, subtask: msgs.PlannedSubtask, marks: msgs.MarksReply, rec: AttemptRecord
@@ -480,18 +554,17 @@ class EpisodeRunner:
         affordance: Any,
         marks: msgs.MarksReply,
         rec: AttemptRecord,
+        truth: msgs.GroundTruth | None = None,
     ) -> bool:
+        """Judge the reply against the ground truth as of its image (``truth`` when the image
+        is older than now)."""
         if not self.cfg.judge:
             return False
         from moka_rt.episode.judge import judge_reply
         from moka_rt.sim.wire import ground_truth_affordance
 
-        try:
-            gt = await self.call(
-                "sim", "ground_truth", msgs.SubtaskIndex(index=index), msgs.GroundTruth
-            )
-        except CallError as exc:
-            self.ctx.log.info("no ground truth to judge against: %s", exc)
+        gt = truth or await self._ground_truth(index)
+        if gt is None:
             return False
         rec.judged_problems = judge_reply(
             reply,
@@ -520,6 +593,16 @@ class EpisodeRunner:
         from moka_rt.grasping.grasp import Grasp
         from moka_rt.motion.pose import yaw_from_quaternion
 
+        if held and self.held_grasp is not None and self.held_view is not None:
+            # The marks were taken before the grasp: the tool's points are relative to it.
+            g = self.held_grasp
+            rec.grasp = msgs.GraspCandidate(
+                position=g.position.tolist(),
+                yaw=float(g.yaw),
+                width=float(g.width),
+                score=float(g.score),
+            )
+            return g
         if held:
             state = self.states.latest()
             if state is None:

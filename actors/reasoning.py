@@ -147,7 +147,7 @@ class ReasoningActor(Actor[ReasoningConfig]):
         if cfg.vlm.backend == "oracle":
             from moka_rt.sim.wire import ground_truth_affordance
 
-            gt = await self.ctx.call(
+            gt = req.ground_truth or await self.ctx.call(
                 cfg.sim_actor,
                 "ground_truth",
                 msgs.SubtaskIndex(index=req.subtask_index),

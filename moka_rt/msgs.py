@@ -276,6 +276,9 @@ class MotionQuery(Msg):
     task: str = ""
     seed: int = -1
     """The episode's task and seed: in-context examples never come from this seed."""
+    ground_truth: GroundTruth | None = None
+    """Simulation only: the ground truth as of the annotated image (for a frame taken earlier,
+    e.g. before a held tool was grasped); the oracle asks the sim when it is not given."""
 
 
 class MotionAnswer(Msg):
