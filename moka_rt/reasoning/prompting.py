@@ -11,7 +11,9 @@ paragraph; replaced by ``motion/no_cot.md`` without chain-of-thought). Without t
 
 from __future__ import annotations
 
+import importlib.resources
 import json
+import os
 import re
 from collections.abc import Iterable, Mapping
 from functools import cache
@@ -24,8 +26,23 @@ from moka_rt.reasoning.replies import reask_message
 from moka_rt.reasoning.validation import describe_grid, labels_on
 from moka_rt.reasoning.vlm.base import ImagePart, Message, TextPart, VLMRequest
 
-PROMPTS_DIR = Path(__file__).resolve().parents[2] / "prompts"
-"""The repository's ``prompts/`` directory."""
+
+def _prompts_dir() -> Path:
+    """``$MOKA_RT_PROMPTS``, else the repository's ``prompts/`` (an editable install), else the
+    ``prompts`` folder installed next to the package."""
+    if os.environ.get("MOKA_RT_PROMPTS"):
+        return Path(os.environ["MOKA_RT_PROMPTS"])
+    repo = Path(__file__).resolve().parents[2] / "prompts"
+    if repo.is_dir():
+        return repo
+    try:
+        return Path(str(importlib.resources.files("prompts")))
+    except ModuleNotFoundError:
+        return repo
+
+
+PROMPTS_DIR = _prompts_dir()
+"""Where the prompt templates are read from."""
 
 _PLACEHOLDER = re.compile(r"\{([a-z][a-z0-9_]*)\}")
 
