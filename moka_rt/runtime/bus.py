@@ -30,8 +30,14 @@ def zenoh_config(
     lease_ms: int = 3000,
     keep_alive: int = 4,
     extra: dict[str, Any] | None = None,
+    security: dict[str, Any] | None = None,
 ) -> zenoh.Config:
-    """A Zenoh config with explicit endpoints (never the listen-on-all-interfaces default)."""
+    """A Zenoh config with explicit endpoints (never the listen-on-all-interfaces default).
+
+    ``security`` (TLS, user/password, access control, from
+    :func:`moka_rt.runtime.security.session_settings`) and then ``extra`` are JSON5 paths ->
+    values applied last, ``extra`` winning.
+    """
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
@@ -44,7 +50,7 @@ def zenoh_config(
         # Retry the router for a while instead of failing at once (startup in any order).
         conf.insert_json5("connect/timeout_ms", json.dumps(-1))
         conf.insert_json5("connect/exit_on_failure", json.dumps(False))
-    for key, value in (extra or {}).items():
+    for key, value in {**(security or {}), **(extra or {})}.items():
         conf.insert_json5(key, json.dumps(value))
     return conf
 

@@ -22,6 +22,7 @@ from typing import Any, Literal
 import msgspec
 
 from moka_rt.runtime.errors import ConfigError
+from moka_rt.runtime.security import SecurityConfig, SecurityConfigError, validate_security
 
 BUILTIN_ACTORS: dict[str, str] = {
     "sim": "actors.sim:SimActor",
@@ -61,7 +62,9 @@ class RuntimeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """How long ``run`` waits for every actor's liveliness token."""
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     zenoh: dict[str, Any] = msgspec.field(default_factory=dict)
-    """Extra Zenoh config (JSON5 paths -> values), e.g. TLS or authentication settings."""
+    """Extra Zenoh config (JSON5 paths -> values), applied after everything else."""
+    security: SecurityConfig = msgspec.field(default_factory=SecurityConfig)
+    """TLS, user/password and who may write the robot's keys (``[runtime.security]``)."""
 
 
 class GroupConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -107,6 +110,10 @@ class LoadedConfig:
 
     def actors_of(self, group: str) -> list[ActorSpec]:
         return [self.actors[name] for name in self.groups[group].actors]
+
+    def group_actors(self) -> dict[str, list[str]]:
+        """Group name -> the names of its actors."""
+        return {name: list(group.actors) for name, group in self.groups.items()}
 
 
 def load_config(
@@ -170,6 +177,10 @@ def validate_config(
             f"{source}: runtime.job: {runtime.job!r} is not an actor of any group "
             f"({', '.join(sorted(owner))})"
         )
+    try:
+        validate_security(runtime.security, {n: g.actors for n, g in groups.items()}, runtime.mode)
+    except SecurityConfigError as exc:
+        raise SecurityConfigError(f"{source}: {exc}") from None
     actors: dict[str, ActorSpec] = {}
     if resolve_actors:
         for actor, gname in owner.items():

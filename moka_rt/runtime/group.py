@@ -28,6 +28,7 @@ from moka_rt.runtime.config import GroupConfig, LoadedConfig, import_actor_class
 from moka_rt.runtime.context import ActorContext
 from moka_rt.runtime.errors import ConfigError
 from moka_rt.runtime.keys import Keys
+from moka_rt.runtime.security import session_settings
 
 log = logging.getLogger("moka.group")
 
@@ -36,8 +37,24 @@ PARENT_ENV = "MOKA_RT_PARENT_PID"
 METRICS_PERIOD_S = 1.0
 
 
-def group_session_config(loaded: LoadedConfig, connect: list[str] | None = None) -> zenoh.Config:
+def group_session_config(
+    loaded: LoadedConfig,
+    connect: list[str] | None = None,
+    *,
+    group: str = "",
+    environ: dict[str, str] | None = None,
+) -> zenoh.Config:
+    """The session of ``group``'s process; with ``[runtime.security]`` it authenticates as
+    the user ``group`` (password from the environment) or with the group's certificate."""
     rt = loaded.runtime
+    security = session_settings(
+        rt.security,
+        role="group",
+        name=group,
+        namespace=rt.namespace,
+        groups=loaded.group_actors(),
+        environ=environ,
+    )
     return zenoh_config(
         mode=rt.mode,
         listen=["tcp/127.0.0.1:0"] if rt.mode == "peer" else [],
@@ -46,6 +63,7 @@ def group_session_config(loaded: LoadedConfig, connect: list[str] | None = None)
         lease_ms=rt.lease_ms,
         keep_alive=rt.keep_alive,
         extra=rt.zenoh,
+        security=security,
     )
 
 
@@ -77,7 +95,7 @@ class GroupHost:
         rt = self.loaded.runtime
         keys = Keys(rt.namespace)
         clock = make_clock(self.loaded)
-        bus = Bus.open(group_session_config(self.loaded, self.connect), loop)
+        bus = Bus.open(group_session_config(self.loaded, self.connect, group=self.group), loop)
         tokens: list[zenoh.LivelinessToken] = []
         clock_sub = None
         if isinstance(clock, LockstepClock):
@@ -236,7 +254,11 @@ def main(argv: list[str] | None = None) -> int:
         _die_with_parent(int(os.environ[PARENT_ENV]))
     if args.group in loaded.groups:
         apply_scheduling(loaded.groups[args.group], args.group)
-    return asyncio.run(host_group(loaded, args.group, args.connect or None))
+    try:
+        return asyncio.run(host_group(loaded, args.group, args.connect or None))
+    except ConfigError as exc:
+        print(f"moka-rt: {exc}", file=sys.stderr)
+        return 2
 
 
 def apply_scheduling(group: GroupConfig, name: str) -> None:

@@ -16,6 +16,7 @@ import signal
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import msgspec
 import zenoh
@@ -24,8 +25,15 @@ from moka_rt import msgs
 from moka_rt.runtime.bus import Bus, zenoh_config
 from moka_rt.runtime.config import GroupConfig, LoadedConfig
 from moka_rt.runtime.console import Console
+from moka_rt.runtime.errors import ConfigError
 from moka_rt.runtime.group import PARENT_ENV
 from moka_rt.runtime.keys import Keys
+from moka_rt.runtime.security import (
+    ROUTER_NAME,
+    exposure_warnings,
+    password_variable,
+    session_settings,
+)
 
 STOP_GRACE_S = 8.0
 EXIT_INTERRUPTED = 130
@@ -87,6 +95,13 @@ class Launcher:
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
         rt = self.loaded.runtime
+        for warning in exposure_warnings(rt.listen, rt.connect, rt.security):
+            self.console.line(warning, level="warning")
+        try:
+            security = self._router_security()
+        except ConfigError as exc:
+            self.console.line(f"{self.loaded.path}: {exc}", level="error")
+            return 2
         router_conf = zenoh_config(
             mode="router",
             listen=rt.listen,
@@ -95,6 +110,7 @@ class Launcher:
             lease_ms=rt.lease_ms,
             keep_alive=rt.keep_alive,
             extra=rt.zenoh,
+            security=security,
         )
         try:
             bus = Bus.open(router_conf, loop)
@@ -116,7 +132,7 @@ class Launcher:
             for name, group in self.loaded.groups.items():
                 if group.remote:
                     continue
-                proc = GroupProcess(name, group, self._argv(name), self._env(group))
+                proc = GroupProcess(name, group, self._argv(name), self._env(name, group))
                 self.groups[name] = proc
                 supervisors.append(asyncio.create_task(self._supervise(proc)))
             await self._wait_started()
@@ -147,6 +163,25 @@ class Launcher:
             return 0 if self.job_ok else 1
         return 0
 
+    def _router_security(self) -> dict[str, Any]:
+        """The router's security settings, after checking that every local group will find
+        the secrets it needs (so a missing password stops the launch, not one group)."""
+        rt = self.loaded.runtime
+        groups = self.loaded.group_actors()
+        for name, group in self.loaded.groups.items():
+            if not group.remote:
+                session_settings(
+                    rt.security,
+                    role="group",
+                    name=name,
+                    namespace=rt.namespace,
+                    groups=groups,
+                    environ=self._env(name, group),
+                )
+        return session_settings(
+            rt.security, role="router", name=ROUTER_NAME, namespace=rt.namespace, groups=groups
+        )
+
     def _argv(self, group: str) -> list[str]:
         argv = [
             sys.executable,
@@ -160,8 +195,16 @@ class Launcher:
             argv += ["--set", override]
         return argv
 
-    def _env(self, group: GroupConfig) -> dict[str, str]:
+    def _env(self, name: str, group: GroupConfig) -> dict[str, str]:
         env = dict(os.environ)
+        auth = self.loaded.runtime.security.auth
+        if auth is not None:
+            # A group's process gets its own password only, not the other groups'.
+            own = password_variable(auth.password_env, name)
+            for other in self.loaded.groups:
+                variable = password_variable(auth.password_env, other)
+                if variable != own:
+                    env.pop(variable, None)
         env.update(group.env)
         env[PARENT_ENV] = str(os.getpid())
         cwd = os.getcwd()
