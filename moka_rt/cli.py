@@ -144,6 +144,12 @@ def _register_train(p: argparse.ArgumentParser) -> None:
     register_train(p)
 
 
+def _register_router(p: argparse.ArgumentParser) -> None:
+    from moka_rt.runtime.router import register
+
+    register(p)
+
+
 def _register_parse_reply(p: argparse.ArgumentParser) -> None:
     # Handled before argparse in main(); listed here for --help.
     p.add_argument("--stage", help="plan|motion|single|check (see `moka-rt parse-reply -h`)")
@@ -157,6 +163,10 @@ EXTRA_COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None]]]
     "tasks": ("list the simulated tasks and their subtasks", _register_tasks),
     "scene": ("render a task's top view with object names to a PNG", _register_scene),
     "train": ("distil a student policy from a demonstration dataset", _register_train),
+    "router": (
+        "a standalone Zenoh router for a config (its endpoints and security) until Ctrl-C",
+        _register_router,
+    ),
     "parse-reply": (
         "parse a VLM reply from stdin: canonical JSON (exit 0) or what is wrong (exit 1)",
         _register_parse_reply,
