@@ -47,20 +47,37 @@ def cmd_attach(args: argparse.Namespace) -> int:
     return asyncio.run(host_group(loaded, args.group, args.connect))
 
 
-def _namespace_and_connect(args: argparse.Namespace) -> tuple[str, list[str]]:
-    namespace, connect = args.namespace, args.connect
+def _namespace_and_connect(args: argparse.Namespace) -> tuple[str, list[str], dict]:
+    """Namespace, router endpoints and (with ``[runtime.security]``) the session's security
+    settings, authenticating as the group or user named by ``--as``."""
+    namespace, connect, security = args.namespace, args.connect, {}
     if args.config:
+        from moka_rt.runtime.security import session_settings
+
         loaded = load_config(args.config, [], resolve_actors=False)
         namespace = namespace or loaded.runtime.namespace
         connect = connect or loaded.runtime.listen
-    return namespace or "moka", connect or [DEFAULT_ROUTER]
+        if loaded.runtime.security.enabled:
+            if not args.as_user:
+                raise ConfigError(
+                    f"{args.config}: the runtime is secured; give --as NAME (a "
+                    "group or user of its password file) to authenticate"
+                )
+            security = session_settings(
+                loaded.runtime.security,
+                role="group",
+                name=args.as_user,
+                namespace=loaded.runtime.namespace,
+                groups=loaded.group_actors(),
+            )
+    return namespace or "moka", connect or [DEFAULT_ROUTER], security
 
 
 def cmd_ls(args: argparse.Namespace) -> int:
     from moka_rt.runtime.tools import format_actor_table, list_actors
 
-    namespace, connect = _namespace_and_connect(args)
-    rows = asyncio.run(list_actors(connect, namespace))
+    namespace, connect, security = _namespace_and_connect(args)
+    rows = asyncio.run(list_actors(connect, namespace, security=security))
     print(json.dumps(rows, indent=2) if args.json else format_actor_table(rows))
     return 0
 
@@ -68,9 +85,18 @@ def cmd_ls(args: argparse.Namespace) -> int:
 def cmd_echo(args: argparse.Namespace) -> int:
     from moka_rt.runtime.tools import echo
 
-    namespace, connect = _namespace_and_connect(args)
+    namespace, connect, security = _namespace_and_connect(args)
     with contextlib.suppress(KeyboardInterrupt):
-        asyncio.run(echo(connect, namespace, args.key, count=args.count, duration_s=args.duration))
+        asyncio.run(
+            echo(
+                connect,
+                namespace,
+                args.key,
+                count=args.count,
+                duration_s=args.duration,
+                security=security,
+            )
+        )
     return 0
 
 
@@ -78,6 +104,12 @@ def _remote_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="take the namespace and router endpoint from this config")
     p.add_argument("--namespace", help="key namespace (default: moka)")
     p.add_argument("--connect", action="append", help=f"router endpoint (default {DEFAULT_ROUTER})")
+    p.add_argument(
+        "--as",
+        dest="as_user",
+        default="",
+        help="with a secured config: authenticate as this group or user",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -157,7 +189,7 @@ def _register_parse_reply(p: argparse.ArgumentParser) -> None:
 
 EXTRA_COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None]]] = {
     "eval": (
-        "evaluate MOKA on simulated tasks and seeds (lockstep, parallel workers)",
+        "evaluate MOKA (or, with --policy, a distilled student) on simulated tasks and seeds",
         _register_eval,
     ),
     "tasks": ("list the simulated tasks and their subtasks", _register_tasks),

@@ -79,7 +79,7 @@ def spawn(argv: list[str], **kwargs) -> Iterator[subprocess.Popen[str]]:
     proc = subprocess.Popen(
         argv,
         cwd=REPO,
-        env=child_env(),
+        env=kwargs.pop("env", None) or child_env(),
         start_new_session=True,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

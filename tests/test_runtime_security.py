@@ -4,6 +4,7 @@ rules on a router over loopback (certificates made by the test with the openssl 
 from __future__ import annotations
 
 import asyncio
+import json
 import queue
 import signal
 import subprocess
@@ -534,3 +535,46 @@ def test_run_warns_about_a_plain_non_loopback_endpoint(tmp_path, certs):
     )
     assert f"listening on tcp/0.0.0.0:{port}: a non-loopback address without TLS" in run.stdout
     assert run.returncode == 1, run.stdout + run.stderr
+
+
+def test_ls_authenticates_on_a_secured_runtime(tmp_path, certs):
+    users = tmp_path / "users.txt"
+    users.write_text("servers:pw-s\nclients:pw-c\n")
+    port = free_port()
+    cfg = write_config(
+        tmp_path / "toy.toml",
+        TOY.format(
+            ns=f"l{port}",
+            listen=f"tls/127.0.0.1:{port}",
+            certs=certs,
+            users=users,
+            startup=60,
+            remote="true",
+        ),
+    )
+    env = child_env() | {"MOKA_RT_PASSWORD_SERVERS": "pw-s", "MOKA_RT_PASSWORD_CLIENTS": "pw-c"}
+    with spawn(moka_rt("run", str(cfg)), env=env):
+        deadline = time.monotonic() + 30
+        rows: list[dict] = []
+        while time.monotonic() < deadline and not rows:
+            ls = subprocess.run(
+                moka_rt("ls", "--config", str(cfg), "--as", "clients", "--json"),
+                capture_output=True,
+                text=True,
+                timeout=30,
+                cwd=REPO,
+                env=env,
+            )
+            assert ls.returncode == 0, ls.stderr
+            rows = json.loads(ls.stdout)
+            time.sleep(0.5)
+        assert [r["name"] for r in rows] == ["caller"]
+        anonymous = subprocess.run(
+            moka_rt("ls", "--config", str(cfg)),
+            capture_output=True,
+            text=True,
+            timeout=30,
+            cwd=REPO,
+            env=env,
+        )
+        assert anonymous.returncode == 2 and "--as NAME" in anonymous.stderr

@@ -18,18 +18,21 @@ from moka_rt.runtime.errors import CallError
 from moka_rt.runtime.keys import Keys
 
 
-def _bus(connect: list[str], lease_ms: int = 3000) -> Bus:
-    conf = zenoh_config(mode="client", connect=connect, lease_ms=lease_ms)
+def _bus(connect: list[str], lease_ms: int = 3000, security: dict[str, Any] | None = None) -> Bus:
+    conf = zenoh_config(mode="client", connect=connect, lease_ms=lease_ms, security=security)
     conf.insert_json5("connect/timeout_ms", "3000")
     conf.insert_json5("connect/exit_on_failure", "true")
     return Bus.open(conf, asyncio.get_running_loop())
 
 
 async def list_actors(
-    connect: list[str], namespace: str, timeout: float = 2.0
+    connect: list[str],
+    namespace: str,
+    timeout: float = 2.0,
+    security: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """Name, group, host, pid (and more) of every live actor, from liveliness and ``_info``."""
-    bus = _bus(connect)
+    bus = _bus(connect, security=security)
     keys = Keys(namespace)
     ctx = ActorContext(name="moka-rt-ls", group="", bus=bus, keys=keys, clock=RealtimeClock())
     try:
@@ -79,12 +82,13 @@ async def echo(
     count: int = 0,
     duration_s: float = 0.0,
     out: Any = None,
+    security: dict[str, Any] | None = None,
 ) -> int:
     """Print each message on ``key`` as one JSON line (bytes shown as their length)."""
     import sys
 
     out = out or sys.stdout
-    bus = _bus(connect)
+    bus = _bus(connect, security=security)
     keys = Keys(namespace)
     queue: asyncio.Queue[tuple[str, bytes]] = asyncio.Queue(maxsize=1000)
 
