@@ -104,3 +104,44 @@ def test_a_free_target_without_unattached_marks_is_no_mistake():
     assert judge_reply(reply, lifted, truth, markset, K, T) == []
     markset.marks = _markset().marks
     assert judge_reply(reply, lifted, truth, markset, K, T)
+
+
+def _tile_of(markset: msgs.MarkSet, point: np.ndarray) -> str:
+    u, v = (K @ (np.linalg.inv(T) @ [*point, 1.0])[:3])[:2] / (CAMERA_Z - point[2])
+    return next(t.name for t in markset.tiles if t.x0 <= u < t.x1 and t.y0 <= v < t.y1)
+
+
+def test_without_a_target_the_pull_starts_at_the_held_point():
+    """Pulling the held block: the pre-contact is the grasp point itself, not 8 cm before it."""
+    frame, masks = _scene()
+    markset = _markset()
+    grasp = lift_affordance(msgs.MotionReply(grasp_keypoint="P1"), markset, masks, frame).grasp
+    reply = msgs.MotionReply(
+        grasp_keypoint="P1",
+        pre_contact_tile=_tile_of(markset, grasp),
+        post_contact_tile=_tile_of(markset, grasp + np.array([0.0, -0.2, 0.0])),
+    )
+    aff = lift_affordance(reply, markset, masks, frame)
+    assert aff.target is None
+    assert aff.pre_contact == pytest.approx(aff.grasp, abs=1e-9)
+    assert aff.post_contact[2] == pytest.approx(aff.grasp[2], abs=1e-9)
+    assert aff.post_contact[1] < aff.grasp[1] - 0.05
+
+
+def test_a_tile_is_read_on_the_anchors_plane_not_on_the_surface_it_shows():
+    """A waypoint beside a raised target keeps the target's xy when its tile is right: the
+    table 4 cm below (what the tile shows) would move it outward along the camera ray."""
+    frame, masks = _scene()
+    markset = _markset()
+    reply = msgs.MotionReply(
+        target_keypoint="Q1", pre_contact_tile="d3", post_contact_tile="e3", target_angle="left"
+    )
+    cfg = LiftingConfig(approach_distance=0.0, follow_distance=0.0)
+    aff = lift_affordance(reply, markset, masks, frame, config=cfg)
+    assert aff.pre_contact == pytest.approx(aff.target, abs=1e-9)
+    # The post-contact tile lies beyond the target: its point is on the target's plane.
+    assert aff.post_contact[2] == pytest.approx(aff.target[2], abs=1e-9)
+    u, v = (K @ (np.linalg.inv(T) @ [*aff.post_contact, 1.0])[:3])[:2] / (
+        CAMERA_Z - aff.post_contact[2]
+    )
+    assert 128 <= u < 160 and 48 <= v < 72

@@ -244,3 +244,50 @@ def test_scripted_waypoints_become_path_poses():
     assert [p.phase for p in poses] == ["scripted", "scripted"]
     assert np.allclose(poses[1].position, [0.5, 0.0, 0.1])
     assert (poses[1].settle_s, poses[1].max_speed, poses[1].gripper) == (0.5, 0.1, 0.0)
+
+
+def test_a_pull_from_where_the_object_is_drags_without_lifting():
+    """Unplugging: the first waypoint is the held point itself, so the hand moves straight on
+    from the grasp at the grasp's height, unturned, through the waypoints."""
+    grasp = Grasp(position=np.array([0.5, -0.05, 0.013]), yaw=1.5, width=0.022)
+    keypoint = np.array([0.502, -0.051, 0.028])
+    aff = Affordance3D(
+        grasp=keypoint,
+        function=None,
+        target=None,
+        pre_contact=keypoint,
+        post_contact=keypoint + np.array([0.0, -0.12, 0.0]),
+        target_angle="right",
+    )
+    poses = plan_path(aff, grasp, safe_z=SAFE_Z, start_yaw=0.0)
+    assert [p.phase for p in poses] == [
+        "pre_grasp",
+        "descend",
+        "close",
+        "pre_contact",
+        "post_contact",
+        "release",
+        "retreat",
+    ]
+    by_phase = {p.phase: p for p in poses}
+    close = by_phase["close"]
+    assert all(p.yaw == pytest.approx(close.yaw) for p in poses)
+    assert by_phase["pre_contact"].position == pytest.approx(close.position, abs=1e-9)
+    assert by_phase["post_contact"].position == pytest.approx(
+        close.position + np.array([0.0, -0.12, 0.0]), abs=1e-9
+    )
+
+
+def test_a_waypoint_away_from_the_object_still_lifts_first():
+    grasp = Grasp(position=np.array([0.5, -0.05, 0.013]), yaw=1.5, width=0.022)
+    keypoint = np.array([0.5, -0.05, 0.028])
+    aff = Affordance3D(
+        grasp=keypoint,
+        function=None,
+        target=None,
+        pre_contact=keypoint + np.array([0.1, 0.0, 0.0]),
+        post_contact=keypoint + np.array([0.1, -0.12, 0.0]),
+        target_angle="right",
+    )
+    phases = [p.phase for p in plan_path(aff, grasp, safe_z=SAFE_Z)]
+    assert phases[3:5] == ["lift", "transport"]

@@ -270,3 +270,25 @@ async def test_injected_order_rate() -> None:
         assert sorted(p.instruction for p in plan) == sorted(s.instruction for s in subtasks)
         swapped += plan[0].instruction != subtasks[0].instruction
     assert swapped / trials == pytest.approx(0.25, abs=0.06)
+
+
+async def test_a_pull_without_a_target_has_no_target_and_tiles_at_the_held_height() -> None:
+    """Unplugging: nothing unattached, the pull's tiles are read at the plug's own height."""
+    plug = {f"P{i}": np.array([0.5, -0.05 + 0.01 * i, 0.03]) for i in range(1, 4)}
+    scene = marks({"plug": plug})
+    subtask = PlannedSubtask("Unplug the cable.", "plug", "", "pull it out")
+    truth = GroundTruthAffordance(
+        grasp=plug["P2"],
+        function=plug["P2"],
+        target=None,
+        pre_contact=plug["P2"],
+        post_contact=plug["P2"] + np.array([0.0, -0.2, 0.0]),
+        target_angle="right",
+    )
+    reply = parse_motion(
+        await ask_motion(OracleBackend(), motion_context(truth, subtask, scene)), scene, subtask
+    )
+    assert (reply.grasp_keypoint, reply.target_keypoint) == ("P2", "")
+    assert reply.pre_contact_tile == expected_tile(truth.pre_contact, 0.03)
+    assert reply.post_contact_tile == expected_tile(truth.post_contact, 0.03)
+    assert reply.pre_contact_height == reply.post_contact_height == "same"

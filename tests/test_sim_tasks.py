@@ -222,7 +222,9 @@ def test_scene_builds_with_named_objects_and_false_predicates(name: str, seed: i
         truth = task.ground_truth(model, data, index)
         assert isinstance(truth, GroundTruthAffordance)
         assert truth.target_angle in TARGET_ANGLES
-        assert truth.target is not None and np.all(np.isfinite(truth.target))
+        # A target, or (pulling a held object from where it is) a post-contact waypoint.
+        goal = truth.target if truth.target is not None else truth.post_contact
+        assert goal is not None and np.all(np.isfinite(goal))
         assert task.scripted_solution(model, data, index)
     xy = np.array([data.body(o).xpos[:2] for o in task.objects if data.body(o).xpos[2] < 1])
     assert np.all(xy[:, 0] > TABLE.x_min - 0.06) and np.all(xy[:, 0] < TABLE.x_max + 0.06)

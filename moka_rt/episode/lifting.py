@@ -6,8 +6,15 @@ pre-contact tile to the post-contact tile; the pre-contact point is the point of
 nearest to ``anchor - approach_distance * d`` and the post-contact point the point of its tile
 nearest to ``anchor + follow_distance * d`` (``anchor`` = the target keypoint, else the
 function or grasp keypoint). When both waypoints share a tile there is no horizontal motion and
-both sit over the anchor (inside their tile). Heights: ``same`` is the anchor's height,
-``above`` that plus ``above_offset``.
+both sit over the anchor (inside their tile). A tile is read on the horizontal plane through the
+anchor (its pixel's ray meets that plane), not on whatever surface the tile shows: the region
+behind an open laptop lid is the table, 20 cm below the lid's edge, and reading the tile there
+would put the waypoint far behind the lid. Heights: ``same`` is the anchor's height, ``above``
+that plus ``above_offset``.
+
+Without a target keypoint the held object (or the fingertip) is moved from where it is, as in
+pulling a plug out of its port: the pre-contact point is then sought at the anchor itself, not
+``approach_distance`` before it (which would first push the plug back into the port).
 
 Putting an object down (``target_angle`` ``downward`` with the grasp keypoint as the function
 keypoint) moves the object itself onto the target, and what must arrive there is the object's
@@ -105,7 +112,8 @@ def _tile_point(
     mode: WaypointMode,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """A surface point inside ``tile``: nearest ``wanted`` (world), a random or the centre one."""
+    """A point inside ``tile`` on the horizontal plane at ``wanted``'s height: the one nearest
+    ``wanted`` (world), a random one or the centre one."""
     x0, y0, x1, y1 = grid.box(tile)
     if mode == "sample":
         pixel = grid.sample_pixel(tile, rng)
@@ -113,10 +121,20 @@ def _tile_point(
         pixel = ((x0 + x1 - 1) // 2, (y0 + y1 - 1) // 2)
     else:
         u, v = project(wanted, frame.intrinsics, frame.extrinsics)
+        if x0 <= u < x1 and y0 <= v < y1:
+            return np.asarray(wanted, dtype=float).copy()
         pixel = (int(np.clip(round(u), x0, x1 - 1)), int(np.clip(round(v), y0, y1 - 1)))
-    in_tile = np.zeros(frame.depth.shape[:2], dtype=bool)
-    in_tile[y0:y1, x0:x1] = True
-    return deproject(pixel, frame.depth, frame.intrinsics, frame.extrinsics, mask=in_tile)
+    return _ray_at_height(pixel, float(wanted[2]), frame)
+
+
+def _ray_at_height(pixel: tuple[float, float], z: float, frame: DepthFrame) -> np.ndarray:
+    """Where the camera ray through ``pixel`` meets the horizontal plane at height ``z``."""
+    K, T = frame.intrinsics, frame.extrinsics
+    ray = T[:3, :3] @ np.array([(pixel[0] - K[0, 2]) / K[0, 0], (pixel[1] - K[1, 2]) / K[1, 1], 1])
+    origin = T[:3, 3]
+    if abs(ray[2]) < 1e-9:
+        raise LiftingError(f"the ray through pixel {pixel} never reaches height {z:.3f} m")
+    return origin + (z - origin[2]) / ray[2] * ray
 
 
 def _tile_centre_world(grid: TileGrid, tile: str, frame: DepthFrame) -> np.ndarray:
@@ -218,7 +236,8 @@ def lift_affordance(
             xyz[2] = anchor[2] + (cfg.above_offset if height == "above" else 0.0)
             return xyz
 
-        pre = waypoint(reply.pre_contact_tile, -cfg.approach_distance, reply.pre_contact_height)
+        approach = cfg.approach_distance if target is not None else 0.0
+        pre = waypoint(reply.pre_contact_tile, -approach, reply.pre_contact_height)
         post = waypoint(reply.post_contact_tile, cfg.follow_distance, reply.post_contact_height)
     return Affordance3D(
         grasp=grasp,

@@ -7,6 +7,12 @@ frame at grasp time), and the hand turns so the grasp->function axis points alon
 release (if the task says so) and retreat up. With nothing grasped the function point is the
 fingertip centre of the closed gripper.
 
+A motion that starts where the object is (the first waypoint within ``drag_radius`` of where
+the grasp holds it, e.g. pulling a plug out of its port along the table) is a drag: no lift
+and no transport, the closed hand moves straight on from the grasp through the waypoints
+(lifting first would wrench a plug up against its port). A function point within
+``same_point_radius`` of the grasp is the grasp point itself: it has no axis to turn.
+
 Yaw: the gripper is symmetric under a half turn, so the grasp yaw may be taken ``+- pi``; the
 planner picks the grasp yaw and the carrying yaw that need the least turning from
 ``start_yaw`` within the yaw limits, and turns as far as the limits allow when they bind.
@@ -99,6 +105,10 @@ class PathConfig:
     lift_speed: float = 0.12
     """Fingertip speed while lifting a freshly grasped object."""
     retreat_height: float = 0.10
+    drag_radius: float = 0.03
+    """A first waypoint this close (m) to the held function point is reached without lifting."""
+    same_point_radius: float = 0.02
+    """A function point this close (m, horizontally) to the grasp has no direction to turn."""
     yaw_limits: tuple[float, float] = (-2.0, 3.4)
     """Hand yaws (rad) the arm reaches pointing down. For the Panda, yaw ~ pi/4 - q7 + q1 with
     q7 in +-2.8973 gives [-2.11, 3.68] at q1 = 0; these defaults keep a margin. Tune them to
@@ -157,11 +167,12 @@ def _grasp_path(
     start_yaw: float,
     cfg: PathConfig,
 ) -> list[PathPose]:
-    function = aff.function if aff.function is not None else grasp.position
+    # Without a function keypoint the grasp keypoint is the point that is moved: a waypoint at
+    # its ``same`` height keeps the object at its height (the fingertip holds it lower down).
+    function = next(p for p in (aff.function, aff.grasp, grasp.position) if p is not None)
     offset_world = function - grasp.position
-    grasp_yaw, carry_yaw = _choose_yaws(
-        grasp.yaw, offset_world[:2], aff.target_angle, start_yaw, cfg
-    )
+    axis = offset_world[:2] if np.linalg.norm(offset_world[:2]) >= cfg.same_point_radius else None
+    grasp_yaw, carry_yaw = _choose_yaws(grasp.yaw, axis, aff.target_angle, start_yaw, cfg)
     offset_hand = rotate_z(offset_world, -grasp_yaw)
     hang = max(0.0, -offset_world[2])  # how far the function point hangs below the fingertip
     g = grasp.position
@@ -171,6 +182,17 @@ def _grasp_path(
         PathPose(np.array([g[0], g[1], above]), grasp_yaw, opening, Phase.PRE_GRASP),
         PathPose(g, grasp_yaw, opening, Phase.DESCEND, max_speed=cfg.descend_speed),
         PathPose(g, grasp_yaw, cfg.closed_width, Phase.CLOSE, settle_s=cfg.close_settle_s),
+    ]
+    waypoints = aff.waypoints()
+    release_width = min(cfg.open_width, grasp.width + cfg.release_margin)
+    if waypoints and _is_drag(waypoints[0][1], function, grasp_yaw, carry_yaw, cfg):
+        visits = _visit(waypoints, offset_hand, carry_yaw, None, cfg)
+        return (
+            poses
+            + visits
+            + _release_and_retreat(aff.release, visits[-1], safe_z, hang, cfg, True, release_width)
+        )
+    poses += [
         PathPose(
             np.array([g[0], g[1], above + hang]),
             grasp_yaw,
@@ -179,14 +201,11 @@ def _grasp_path(
             max_speed=cfg.lift_speed,
         ),
     ]
-    waypoints = aff.waypoints()
     if not waypoints:
-        release_width = min(cfg.open_width, grasp.width + cfg.release_margin)
         return poses + _release_and_retreat(
             aff.release, poses[-1], safe_z, hang, cfg, False, release_width
         )
     poses += _visit(waypoints, offset_hand, carry_yaw, above + hang, cfg)
-    release_width = min(cfg.open_width, grasp.width + cfg.release_margin)
     return poses + _release_and_retreat(
         aff.release, poses[-1], safe_z, hang, cfg, True, release_width
     )
@@ -207,20 +226,33 @@ def _push_path(
     return poses + _release_and_retreat(False, poses[-1], safe_z, 0.0, cfg, True)
 
 
+def _is_drag(
+    first: np.ndarray, function: np.ndarray, grasp_yaw: float, carry_yaw: float, cfg: PathConfig
+) -> bool:
+    """Whether the first waypoint is where the held function point already is, unturned."""
+    near = float(np.linalg.norm(first - function)) <= cfg.drag_radius
+    return near and abs(carry_yaw - grasp_yaw) < 1e-6
+
+
 def _visit(
     waypoints: list[tuple[str, np.ndarray]],
     offset_hand: np.ndarray,
     yaw: float,
-    travel_z: float,
+    travel_z: float | None,
     cfg: PathConfig,
 ) -> list[PathPose]:
-    """Transport at ``travel_z`` above the first waypoint, then the function point (fingertip
-    plus ``offset_hand`` turned by ``yaw``) through every waypoint."""
+    """Transport at ``travel_z`` above the first waypoint (none when ``None``: the hand is
+    already there), then the function point (fingertip plus ``offset_hand`` turned by ``yaw``)
+    through every waypoint."""
     offset = rotate_z(offset_hand, yaw)
     gripper = cfg.closed_width
     fingertips = [(name, point - offset) for name, point in waypoints]
     first = fingertips[0][1]
-    poses = [PathPose(np.array([first[0], first[1], travel_z]), yaw, gripper, Phase.TRANSPORT)]
+    poses = []
+    if travel_z is not None:
+        poses.append(
+            PathPose(np.array([first[0], first[1], travel_z]), yaw, gripper, Phase.TRANSPORT)
+        )
     for k, (name, tip) in enumerate(fingertips):
         if cfg.floor_z is not None and tip[2] < cfg.floor_z:
             logger.warning(
@@ -232,7 +264,7 @@ def _visit(
                 (cfg.floor_z - tip[2]) * 1000,
             )
             tip = np.array([tip[0], tip[1], cfg.floor_z])
-        speed = cfg.descend_speed if k == 0 else cfg.contact_speed
+        speed = cfg.descend_speed if k == 0 and travel_z is not None else cfg.contact_speed
         poses.append(PathPose(tip, yaw, gripper, Phase(name), max_speed=speed))
     return poses
 
@@ -265,16 +297,20 @@ def _clamp_yaw(yaw: float, cfg: PathConfig) -> float:
 
 
 def _choose_yaws(
-    grasp_yaw: float, offset_xy: np.ndarray, angle: str, start_yaw: float, cfg: PathConfig
+    grasp_yaw: float,
+    offset_xy: np.ndarray | None,
+    angle: str,
+    start_yaw: float,
+    cfg: PathConfig,
 ) -> tuple[float, float]:
     """Grasp yaw (``grasp_yaw + k pi``) and carrying yaw with the least total turning.
 
     The carrying yaw turns the grasp->function axis (``offset_xy`` at grasp time) onto the
-    ``target_angle`` direction; without a direction or offset it equals the grasp yaw.
+    ``target_angle`` direction; without a direction or axis (``None``) it equals the grasp yaw.
     """
     low, high = cfg.yaw_limits
     direction = TARGET_DIRECTIONS[angle]
-    if direction is None or np.linalg.norm(offset_xy) < 1e-3:
+    if direction is None or offset_xy is None or np.linalg.norm(offset_xy) < 1e-3:
         turn = 0.0
     else:
         turn = wrap_angle(

@@ -287,8 +287,14 @@ class OracleBackend:
         function = ""
         if grasped and unattached and truth.function is not None:
             function = nearest(truth.function, on_p)
-        target = nearest(truth.target, on_q) if unattached else ""
-        reference_z = float(truth.target[2]) if truth.target is not None else context.table_z
+        # No ground-truth target (pull the held plug out): no mark names one, and a VLM gives none.
+        target = nearest(truth.target, on_q) if unattached and truth.target is not None else ""
+        # Lifting reads the tiles on the plane through its anchor: the target, else the point
+        # that is moved (the function or grasp point), else the table.
+        anchor = next(
+            (p for p in (truth.target, truth.function, truth.grasp) if p is not None), None
+        )
+        reference_z = float(anchor[2]) if anchor is not None else context.table_z
         tiles = tile_names(markset)
         fields = {
             "grasp_keypoint": inject.keypoint(grasp, on_p),

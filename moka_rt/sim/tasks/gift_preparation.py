@@ -26,7 +26,9 @@ BOX_INNER = (0.16, 0.16)
 """Gift box inner size (m)."""
 BOX_DEPTH = 0.06
 SPOT_OFFSET = 0.04
-"""The filler goes this far (m) to one side of the box centre and the perfume to the other."""
+"""The filler goes this far (m) to one side of the box centre."""
+BOX_WALL = 0.006
+"""Wall thickness (m) of the gift box (``add_open_box``'s default)."""
 CORE_RADIUS = 0.013
 STRAND_ANGLES = (0.0, 2.7, -2.7)
 """Headings (rad) of the filler's strands around its core: none crosses the finger path (+-y)."""
@@ -164,11 +166,36 @@ class GiftPreparation(SceneTask):
     def check(self, model: mujoco.MjModel, data: mujoco.MjData, index: int) -> bool:
         return self._inside(model, data, ("filler", "perfume")[index])
 
-    def _spot(self, data: mujoco.MjData, index: int) -> np.ndarray:
+    def _spot(self, model: mujoco.MjModel, data: mujoco.MjData, index: int) -> np.ndarray:
+        """Where the object goes: the filler to one side of the box centre; the perfume onto
+        the box floor where there is most room, away from the filler as it lies and from the
+        walls. Beside the filler (the old spot, opposite the filler's) the nearest mark was on
+        a wall or on the filler and the perfume was put on the wall; the box's inside mark, the
+        deepest point of its visible mask, lies where there is most room."""
+        centre = predicates.site_pos(data, "gift_box/inside")
         side = predicates.body_axis(data, "gift_box", 1)
         side[2] = 0.0
-        sign = -1.0 if index == 0 else 1.0
-        return predicates.site_pos(data, "gift_box/inside") + sign * SPOT_OFFSET * side
+        if index == 0:
+            return centre - SPOT_OFFSET * side
+        rotation = data.body("gift_box").xmat.reshape(3, 3)
+        local = (self._filler_points(model, data) - centre) @ rotation
+        outer = np.array(BOX_INNER) / 2 + BOX_WALL
+        grid = np.stack(
+            np.meshgrid(*(np.linspace(-h, h, 33) for h in np.array(BOX_INNER) / 2)), axis=-1
+        ).reshape(-1, 2)
+        room = np.min(np.linalg.norm(grid[:, None, :] - local[None, :, :2], axis=2), axis=1)
+        room = np.minimum(room, np.min(outer - np.abs(grid), axis=1))
+        return centre + rotation[:, :2] @ grid[int(np.argmax(room))]
+
+    def _filler_points(self, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+        """World points along the filler's core and strands (its capsules' axes)."""
+        points = []
+        for geom in range(model.ngeom):
+            if not model.geom(geom).name.startswith("filler/"):
+                continue
+            axis = data.geom_xmat[geom].reshape(3, 3)[:, 2] * model.geom_size[geom][1]
+            points += [data.geom_xpos[geom] + t * axis for t in np.linspace(-1, 1, 5)]
+        return np.array(points)
 
     def ground_truth(
         self, model: mujoco.MjModel, data: mujoco.MjData, index: int
@@ -181,7 +208,7 @@ class GiftPreparation(SceneTask):
             predicates.site_pos(data, grasp_part),
             motions.yaw_closing_along(yaw),
             predicates.site_pos(data, f"{name}/bottom"),
-            self._spot(data, index),
+            self._spot(model, data, index),
             {"grasp": grasp_part, "function": f"{name}/bottom", "target": "gift_box/inside"},
         )
 

@@ -19,6 +19,8 @@ BASE = (0.2, 0.28, 0.018)
 LID_THICKNESS = 0.008
 LID_OPEN = np.deg2rad(100.0)
 """Initial lid angle (rad) from closed (TASKS.md: about 100 degrees)."""
+LID_STOP_MARGIN = np.deg2rad(2.0)
+"""The open stop lies this far past the initial angle: the lid leans back onto it."""
 LID_CLOSED = np.deg2rad(10.0)
 """The lid counts as closed below this angle (TASKS.md: 10 degrees)."""
 LID_PUSH_END = np.deg2rad(40.0)
@@ -35,8 +37,21 @@ UNPLUGGED = 0.04
 """The plug's tip must be more than this far (m) from the port mouth (TASKS.md: 4 cm)."""
 PULL = 0.09
 """How far (m) the scripted pull draws the plug out along the port axis."""
-HEAD_HALF = (0.012, 0.015, 0.014)
-"""Plug head half extents (m): x across the port axis, y along it, z up."""
+PULL_TO = 0.2
+"""Where (m along the port axis) the ground truth's pull ends: far enough that its tile is not
+the plug's own tile (tiles are about 20 cm wide), so a reply's two tiles give the pull's axis."""
+CORNER_INSET = 0.025
+"""The pushed point of the lid's top edge lies this far (m) in from its -y corner, where the
+laptop's outline (and so a mark) has a corner; the middle of the edge has no mark."""
+HEAD_HALF = (0.011, 0.02, 0.013)
+"""Plug head half extents (m): x across the port axis, y along it, z up. Longer along the axis
+than across, so a grasp closes across it (squarer, the sampler chose diagonal grasps that
+slipped under the pull)."""
+TIP_CLEARANCE = (0.0025, 0.0015)
+"""Gap (m) between the plug's tip and the slot's sides (x) and roof/floor (z): a pull a few
+degrees off the port's axis still slides out."""
+TIP_FRICTION = (0.3, 0.005, 0.0001)
+"""A smooth metal tip in a smooth slot."""
 
 
 class LaptopPacking(SceneTask):
@@ -46,7 +61,8 @@ class LaptopPacking(SceneTask):
         Subtask(
             instruction="Unplug the cable from the laptop.",
             object_grasped="plug",
-            object_unattached="laptop",
+            # Nothing is acted on: the plug is pulled from where it is (no target keypoint).
+            object_unattached="",
             motion_direction="pull the plug straight out of the port, away from the laptop",
         ),
         Subtask(
@@ -65,7 +81,9 @@ class LaptopPacking(SceneTask):
     def build_scene(self, spec: mujoco.MjSpec, rng: np.random.Generator) -> Sequence[str]:
         top = self.table.top_z
         yaw = float(rng.uniform(-0.12, 0.12))
-        xy = self.layout.xy(0.0 + rng.uniform(-0.02, 0.02), 0.03 + rng.uniform(-0.02, 0.02))
+        # Off centre to the left: the plug's head then sits well inside a tile column of the top
+        # view (at 0.03 it lay on a column boundary, and the pull's two tiles were often one).
+        xy = self.layout.xy(0.0 + rng.uniform(-0.02, 0.02), 0.12 + rng.uniform(-0.02, 0.02))
         laptop = add_object(spec, "laptop", (*xy, top), yaw, free=False)
         shell = vary_colour(rng, (0.55, 0.57, 0.6, 1.0), 0.08)
         self._build_base(laptop, shell)
@@ -141,10 +159,14 @@ class LaptopPacking(SceneTask):
             name="laptop_lid", pos=[dx, 0, BASE[2]], quat=axis_quat((0, 1, 0), LID_OPEN)
         )
         hinge = lid.add_joint(name="laptop/hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0])
-        hinge.range = [0, np.deg2rad(115.0)]
+        # Gravity holds the open lid against its stop, just past upright; the hinge's friction
+        # is low enough that a lid pushed below about 80 degrees falls shut by itself, as a push
+        # at the edge's own height can only tip it about 30 degrees forward before the finger
+        # passes over the edge.
+        hinge.range = [0, LID_OPEN + LID_STOP_MARGIN]
         hinge.ref = LID_OPEN
         hinge.damping = [0.05, 0, 0]
-        hinge.frictionloss = 0.12
+        hinge.frictionloss = 0.03
         add_geom(
             lid,
             "laptop/lid",
@@ -164,6 +186,8 @@ class LaptopPacking(SceneTask):
             mass=0.005,
         )
         add_part(lid, "laptop/lid_edge", (-2 * dx, 0, LID_THICKNESS / 2))
+        corner_y = -(BASE[1] / 2 - CORNER_INSET)
+        add_part(lid, "laptop/lid_corner", (-2 * dx, corner_y, LID_THICKNESS / 2))
         add_part(lid, "laptop/hinge", (0, 0, 0))
 
     def _build_plug(
@@ -184,14 +208,16 @@ class LaptopPacking(SceneTask):
         black = vary_colour(rng, (0.12, 0.12, 0.13, 1.0), 0.04)
         add_geom(plug, "plug/head", BOX, HEAD_HALF, (0, 0, hz), black, mass=0.025, grip=True)
         sx, sz = SLOT_HALF
+        cx, cz = TIP_CLEARANCE
         add_geom(
             plug,
             "plug/tip",
             BOX,
-            (sx - 0.001, PORT_DEPTH / 2, sz - 0.001),
+            (sx - cx, PORT_DEPTH / 2, sz - cz),
             (0, hy + PORT_DEPTH / 2, SLOT_Z),
             (0.75, 0.75, 0.7, 1.0),
             mass=0.003,
+            friction=TIP_FRICTION,
         )
         add_geom(
             plug,
@@ -223,7 +249,10 @@ class LaptopPacking(SceneTask):
         forward, _ = self._axes(data)
         hinge = predicates.site_pos(data, "laptop/hinge")
         radius = BASE[0] + LID_THICKNESS / 2
-        return hinge + radius * (-np.cos(angle) * forward + np.array([0, 0, np.sin(angle)]))
+        corner = predicates.site_pos(data, "laptop/lid_corner")
+        side = corner - predicates.site_pos(data, "laptop/lid_edge")
+        up = np.array([0, 0, np.sin(angle)])
+        return hinge + side + radius * (-np.cos(angle) * forward + up)
 
     def ground_truth(
         self, model: mujoco.MjModel, data: mujoco.MjData, index: int
@@ -231,18 +260,20 @@ class LaptopPacking(SceneTask):
         forward, outward = self._axes(data)
         if index == 0:
             head = predicates.site_pos(data, "plug/head")
+            # The plug is pulled from where it is: no target on the laptop (no mark lies at the
+            # port, and the pull needs none), the two tiles along the port's axis at its height.
             return GroundTruthAffordance(
                 grasp=head,
                 function=head,
-                target=predicates.site_pos(data, "laptop/port"),
+                target=None,
                 pre_contact=head,
-                post_contact=head + PULL * outward,
+                post_contact=head + PULL_TO * outward,
                 target_angle=direction_word(outward),
                 grasp_yaw=motions.yaw_closing_along(predicates.body_yaw(data, "plug")),
                 release=True,
-                parts={"grasp": "plug/head", "function": "plug/head", "target": "laptop/port"},
+                parts={"grasp": "plug/head", "function": "plug/head"},
             )
-        edge = predicates.site_pos(data, "laptop/lid_edge")
+        edge = predicates.site_pos(data, "laptop/lid_corner")
         return GroundTruthAffordance(
             grasp=None,
             function=None,
@@ -251,24 +282,25 @@ class LaptopPacking(SceneTask):
             post_contact=self._lid_edge_at(data, LID_PUSH_END),
             target_angle=direction_word(-forward),
             release=True,
-            parts={"target": "laptop/lid_edge"},
+            parts={"target": "laptop/lid_corner"},
         )
 
     def scripted_solution(
         self, model: mujoco.MjModel, data: mujoco.MjData, index: int
     ) -> list[EEWaypoint]:
         gt = self.ground_truth(model, data, index)
-        assert gt.target is not None and gt.pre_contact is not None
-        assert gt.post_contact is not None
+        assert gt.pre_contact is not None and gt.post_contact is not None
         if index == 0:
             assert gt.grasp is not None and gt.grasp_yaw is not None
             grasp = motions.grasp_height(gt.grasp - np.array([0, 0, 0.006]), self.table.top_z)
-            end = np.array([*gt.post_contact[:2], grasp[2]])
+            _, outward = self._axes(data)
+            end = np.array([*(gt.grasp + PULL * outward)[:2], grasp[2]])
             return [
                 *motions.pick(grasp, gt.grasp_yaw, lift=0.0)[:3],
                 EEWaypoint(end, gt.grasp_yaw, motions.CLOSED, settle_s=0.2, max_speed=0.05),
                 *motions.release(end, gt.grasp_yaw),
             ]
+        assert gt.target is not None
         forward, _ = self._axes(data)
         yaw = motions.yaw_closing_along(float(np.arctan2(forward[1], forward[0])) + np.pi / 2)
         return motions.push(gt.pre_contact, gt.target, gt.post_contact, yaw)
