@@ -16,6 +16,7 @@ import msgspec
 import numpy as np
 
 from moka_rt import msgs
+from moka_rt.dataset.messages import BeginEpisode, EndEpisode, RecorderStatus, SubtaskStart
 from moka_rt.episode.record import (
     AttemptRecord,
     EpisodeRecord,
@@ -86,6 +87,21 @@ class EpisodeRunner:
                     self.ctx.log.warning("could not cancel %s/%s", actor, method)
             raise
 
+    async def _tell_recorder(self, method: str, request: Any) -> None:
+        """``recorder/<method>`` when a recorder is configured; a failure is only logged."""
+        if not self.cfg.recorder:
+            return
+        try:
+            await self.call(
+                self.cfg.recorder,
+                method,
+                request,
+                RecorderStatus,
+                timeout=self.cfg.recorder_timeout_s,
+            )
+        except CallError as exc:
+            self.ctx.log.warning("recorder/%s failed: %s", method, exc)
+
     async def neutral(self, safe_z: float = 0.0) -> msgs.MotionResult:
         return await self.goal_result(
             "controller",
@@ -126,6 +142,9 @@ class EpisodeRunner:
             task=info.task,
             seed=info.seed,
         )
+        await self._tell_recorder(
+            "begin", BeginEpisode(task=info.task, instruction=instruction, seed=info.seed)
+        )
         try:
             await self._episode(record, folder)
         except (CallError, GoalError, TimeoutError, StageFailure) as exc:
@@ -143,6 +162,7 @@ class EpisodeRunner:
             and len(record.subtasks) == len(record.plan)
         )
         record.outcome = record.outcome or ("success" if record.success else "failure")
+        await self._tell_recorder("end", EndEpisode(success=record.success))
         record.duration_s = time.time() - started
         await self._write(record, folder)
         verdict = "SUCCESS" if record.success else "FAILURE"
@@ -207,6 +227,9 @@ class EpisodeRunner:
                 motion_direction=subtask.motion_direction,
             )
             record.subtasks.append(sub)
+            await self._tell_recorder(
+                "subtask", SubtaskStart(index=index, instruction=subtask.instruction)
+            )
             nxt = plan.subtasks[index + 1] if index + 1 < len(plan.subtasks) else None
             keep = bool(
                 subtask.object_grasped

@@ -6,6 +6,11 @@ marks, the motion query, lifting, in simulation a judgement against the ground t
 is ``success``, ``reasoning_failure`` or ``execution_failure``; the episode folder gets
 ``episode.json``, the pictures, a video and ``report.html``. As the job of ``moka-rt run`` it
 runs one episode at start; ``orchestrator/episode`` (a goal) runs more, as ``moka-rt eval`` does.
+
+With ``recorder`` set, each episode is recorded (``recorder/begin``, ``subtask``, ``end``). In
+``mode = "policy"`` a distilled student acts instead of the MOKA loop
+(:mod:`actors.policy_episode`): the same records come out, so the evaluation tables work
+unchanged.
 """
 
 from __future__ import annotations
@@ -20,6 +25,9 @@ from moka_rt.runtime import Actor, GoalContext, JobResult
 
 
 class OrchestratorConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    mode: Literal["moka", "policy"] = "moka"
+    """``moka``: the MOKA loop over perception, reasoning, grasping and the controller;
+    ``policy``: the ``policy`` actor acts on each subtask until the sim's check succeeds."""
     run_on_start: bool = True
     """Run one episode at start (the job of ``moka-rt run``); else wait for requests."""
     task: str = ""
@@ -54,11 +62,26 @@ class OrchestratorConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
     call_timeout_s: float = 15.0
     startup_timeout_s: float = 60.0
     report: bool = True
+    recorder: str = ""
+    """Record each episode with this actor (``recorder``; "" = do not record). A recorder
+    failure is logged and never fails the episode."""
+    recorder_timeout_s: float = 30.0
+    policy_time_limit_s: float = 60.0
+    """Policy mode: runtime seconds a subtask may take before it is an execution failure."""
+    policy_check_period_s: float = 1.0
+    """Policy mode: runtime seconds between the sim's success checks."""
 
 
 class OrchestratorActor(Actor[OrchestratorConfig]):
     Config = OrchestratorConfig
     PEERS = ("sim", "perception", "reasoning", "grasping", "controller")
+    POLICY_PEERS = ("sim", "policy")
+
+    @property
+    def peers(self) -> list[str]:
+        """The actors this orchestrator's episodes need."""
+        peers = self.POLICY_PEERS if self.config.mode == "policy" else self.PEERS
+        return list(peers) + ([self.config.recorder] if self.config.recorder else [])
 
     async def setup(self) -> None:
         self.states = self.ctx.subscribe("robot/state", msgs.RobotState)
@@ -68,7 +91,7 @@ class OrchestratorActor(Actor[OrchestratorConfig]):
     async def run(self) -> JobResult | None:
         if not self.config.run_on_start:
             return await super().run()
-        await self.ctx.wait_for_actors(list(self.PEERS), timeout=self.config.startup_timeout_s)
+        await self.ctx.wait_for_actors(self.peers, timeout=self.config.startup_timeout_s)
         cfg = self.config
         record, folder = await self.episode(
             msgs.EpisodeRequest(task=cfg.task, seed=cfg.seed, instruction=cfg.instruction), None
@@ -90,7 +113,9 @@ class OrchestratorActor(Actor[OrchestratorConfig]):
 
     async def episode(self, req: msgs.EpisodeRequest, goal: GoalContext | None):
         from actors.episode_runner import EpisodeRunner
+        from actors.policy_episode import PolicyEpisodeRunner
 
+        runner_type = PolicyEpisodeRunner if self.config.mode == "policy" else EpisodeRunner
         async with self._busy:
-            runner = EpisodeRunner(self.ctx, self.config, self.states, goal)
+            runner = runner_type(self.ctx, self.config, self.states, goal)
             return await runner.run(req)

@@ -35,6 +35,11 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """Lockstep: runtime time advances in steps of this (the controller's period)."""
     barrier_timeout_s: float = 2.0
     """Lockstep: advance anyway when no command for the period came within this (wall) time."""
+    lockstep_wait_for: list[str] = []
+    """Lockstep: keys (relative to the namespace) of :class:`ClockTick` acknowledgements, e.g.
+    ``recorder/sampled``, that the period also waits for: until the key's newest stamp is at
+    least the tick's. A key that did not acknowledge the previous tick is idle (a recorder
+    between episodes) and is not waited for, so it never costs the barrier timeout per tick."""
     width: int = 640
     height: int = 480
 
@@ -60,6 +65,7 @@ class SimActor(Actor[SimConfig]):
 
         self.wire = wire
         self.commands = self.ctx.subscribe("robot/command", msgs.RobotCommand)
+        self.acks = [self.ctx.subscribe(key, msgs.ClockTick) for key in cfg.lockstep_wait_for]
         self._applied_seq = -1
         self._seq = 0
         self._frame_seq = 0
@@ -148,8 +154,15 @@ class SimActor(Actor[SimConfig]):
             while True:
                 cmd = self.commands.latest()
                 if cmd is not None and cmd.stamp_ns >= t:
-                    return
+                    break
                 await self.commands._inbox.wait()
+            for acks in self.acks:
+                ack = acks.latest()
+                if ack is None or ack.stamp_ns < t - self._period_ns:
+                    continue
+                while ack.stamp_ns < t:
+                    await acks._inbox.wait()
+                    ack = acks.latest()
 
         def tick(t: int, seq: int) -> None:
             clock.advance(t)

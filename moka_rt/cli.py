@@ -158,6 +158,12 @@ def _register_eval(p: argparse.ArgumentParser) -> None:
     register(p)
 
 
+def _register_collect(p: argparse.ArgumentParser) -> None:
+    from moka_rt.evaluation.collect_cli import register
+
+    register(p)
+
+
 def _register_tasks(p: argparse.ArgumentParser) -> None:
     from moka_rt.sim.cli import register_tasks
 
@@ -191,6 +197,10 @@ EXTRA_COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None]]]
     "eval": (
         "evaluate MOKA (or, with --policy, a distilled student) on simulated tasks and seeds",
         _register_eval,
+    ),
+    "collect": (
+        "record successful simulated MOKA episodes into a LeRobot dataset (lockstep, workers)",
+        _register_collect,
     ),
     "tasks": ("list the simulated tasks and their subtasks", _register_tasks),
     "scene": ("render a task's top view with object names to a PNG", _register_scene),

@@ -76,7 +76,9 @@ async def test_sim_serves_frames_masks_truth_and_tracks_commands(tmp_path):
                 assert depth.shape == (480, 640) and depth.dtype == np.float32
                 assert np.isfinite(depth).all() and 0.3 < float(np.median(depth)) < 2.0
                 assert np.asarray(frame.extrinsics).shape == (4, 4)
-                await asyncio.sleep(0.2)
+                deadline = time.monotonic() + 5.0
+                while frames.latest() is None and time.monotonic() < deadline:
+                    await asyncio.sleep(0.05)
                 assert frames.latest() is not None and frames.latest().seq == frame.seq
 
                 target = info.subtasks[0].object_unattached or info.subtasks[0].object_grasped

@@ -35,6 +35,9 @@ MODES: dict[str, list[str]] = {
     "in-context": ['reasoning.mode="in-context"'],
 }
 ACTORS = ("sim", "perception", "grasping", "reasoning", "controller", "orchestrator")
+POLICY_ACTORS = ("sim", "policy", "orchestrator")
+"""The actors of a policy worker (``moka-rt eval --policy``): the student replaces reasoning,
+grasping and the controller."""
 
 
 @dataclass
@@ -51,6 +54,10 @@ class EvalOptions:
     episode_timeout_s: float = 600.0
     examples_dir: str = ""
     resume: bool = False
+    actors: tuple[str, ...] = ACTORS
+    """The actors each worker runtime must have before it gets episodes."""
+    recorder_shards: Path | None = None
+    """Collection: worker ``i`` records into ``recorder_shards / f"worker{i}"``."""
 
 
 def _free_port() -> int:
@@ -75,8 +82,24 @@ class Worker:
         self.bus: Bus | None = None
         self.log_path = options.out_dir / f"worker{index}.log"
 
+    @property
+    def shard(self) -> Path | None:
+        """The dataset this worker's recorder writes (collection only)."""
+        shards = self.options.recorder_shards
+        return None if shards is None else shards / f"worker{self.index}"
+
     def argv(self) -> list[str]:
         o = self.options
+        reasoning = (
+            [
+                f'reasoning.examples_dir="{self.examples_dir}"',
+                *MODES[o.mode],
+                *ABLATIONS[o.ablation],
+            ]
+            if "reasoning" in o.actors
+            else []
+        )
+        recording = [f'recorder.root="{self.shard}"'] if self.shard is not None else []
         sets = [
             f"runtime.namespace={self.namespace}",
             f'runtime.listen=["tcp/127.0.0.1:{self.port}"]',
@@ -87,9 +110,8 @@ class Worker:
             "orchestrator.video_hz=0",
             f'orchestrator.output_dir="{o.out_dir / "episodes"}"',
             f'orchestrator.examples_dir="{self.examples_dir}"',
-            f'reasoning.examples_dir="{self.examples_dir}"',
-            *MODES[o.mode],
-            *ABLATIONS[o.ablation],
+            *reasoning,
+            *recording,
             *o.overrides,
         ]
         argv = [sys.executable, "-m", "moka_rt.cli", "run", str(o.base_config)]
@@ -116,7 +138,7 @@ class Worker:
             keys=Keys(self.namespace),
             clock=RealtimeClock(),
         )
-        await self.ctx.wait_for_actors(list(ACTORS), timeout=120)
+        await self.ctx.wait_for_actors(list(self.options.actors), timeout=120)
 
     async def episode(self, task: str, seed: int) -> EpisodeResult:
         assert self.ctx is not None
