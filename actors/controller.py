@@ -183,7 +183,8 @@ class ControllerActor(Actor[ControllerConfig]):
         return result
 
     async def _fresh_state(self) -> msgs.RobotState:
-        deadline = time.monotonic() + max(2.0, 4 * self.config.state_timeout_s)
+        # Generous in wall time: in lockstep the first period can take a barrier timeout.
+        deadline = time.monotonic() + max(5.0, 4 * self.config.state_timeout_s)
         while True:
             state = self.states.latest()
             if state is not None and self._age_s(state) <= self.config.state_timeout_s:

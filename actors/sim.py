@@ -129,6 +129,12 @@ class SimActor(Actor[SimConfig]):
 
     async def run(self) -> None:
         self._applied_stamp = -1
+        # One state before the first period, so a controller never starts without one.
+        self._seq += 1
+        state = await self._in_world(self.world.robot_state)
+        self.ctx.publish(
+            "robot/state", self.wire.robot_state(state, self.ctx.clock.now_ns(), self._seq)
+        )
         if isinstance(self.ctx.clock, LockstepClock):
             await self._run_lockstep(self.ctx.clock)
         else:
