@@ -70,8 +70,6 @@ class ControllerActor(Actor[ControllerConfig]):
         import sys
 
         sys.setswitchinterval(SWITCH_INTERVAL_S)
-        self._trajectory, self._tracking = trajectory, tracking
-        self._quat, self._yaw_of = top_down_quaternion, yaw_from_quaternion
         cfg = self.config
         self.limits = trajectory.MotionLimits(
             max_velocity=tuple(cfg.max_velocity),
@@ -107,7 +105,7 @@ class ControllerActor(Actor[ControllerConfig]):
         start = (
             PathPose(
                 np.array(state.ee_position),
-                self._yaw_of(np.array(state.ee_quaternion)),
+                yaw_from_quaternion(np.array(state.ee_quaternion)),
                 state.gripper_width,
                 path[0].phase,
             )
@@ -118,13 +116,13 @@ class ControllerActor(Actor[ControllerConfig]):
         # the next one is a whole period away (a worker thread would hold the GIL at tick time).
         await self._ticked.wait()
         try:
-            trajectory = self._trajectory.plan_trajectory(path, self.limits, start)
-        except (self._trajectory.TrajectoryError, ValueError) as exc:
+            timed = trajectory.plan_trajectory(path, self.limits, start)
+        except (trajectory.TrajectoryError, ValueError) as exc:
             return msgs.MotionResult(status="planning_error", reason=str(exc))
-        executor = self._tracking.MotionExecutor(trajectory)
+        executor = tracking.MotionExecutor(timed)
         self.ctx.event(
             "motion",
-            f"executing {req.label or 'motion'}: {len(path)} poses, {trajectory.duration:.1f} s",
+            f"executing {req.label or 'motion'}: {len(path)} poses, {timed.duration:.1f} s",
         )
         return await self._run_motion(
             _Motion("execute", self._future(), goal, self._now_s(), executor=executor)
@@ -139,17 +137,17 @@ class ControllerActor(Actor[ControllerConfig]):
         )
         pos = np.array(state.ee_position)
         if req.safe_z > pos[2] + 0.01:
-            yaw = self._yaw_of(np.array(state.ee_quaternion))
+            yaw = yaw_from_quaternion(np.array(state.ee_quaternion))
             up = [PathPose(np.array([pos[0], pos[1], req.safe_z]), yaw, gripper, Phase.RETREAT)]
             start = PathPose(pos, yaw, gripper, Phase.RETREAT)
-            trajectory = self._trajectory.plan_trajectory(up, self.limits, start)
+            timed = trajectory.plan_trajectory(up, self.limits, start)
             lifted = await self._run_motion(
                 _Motion(
                     "execute",
                     self._future(),
                     goal,
                     self._now_s(),
-                    executor=self._tracking.MotionExecutor(trajectory),
+                    executor=tracking.MotionExecutor(timed),
                 )
             )
             if lifted.status != "succeeded":
@@ -281,7 +279,7 @@ class ControllerActor(Actor[ControllerConfig]):
         step = executor.step(
             now_s,
             np.array(state.ee_position),
-            self._yaw_of(np.array(state.ee_quaternion)),
+            yaw_from_quaternion(np.array(state.ee_quaternion)),
             state.gripper_width,
             state.stamp_ns / NS,
         )
@@ -304,7 +302,7 @@ class ControllerActor(Actor[ControllerConfig]):
             seq=0,
             mode="pose",
             position=[float(v) for v in pose.position],
-            quaternion=[float(v) for v in self._quat(pose.yaw)],
+            quaternion=[float(v) for v in top_down_quaternion(pose.yaw)],
             gripper=float(pose.gripper),
         )
 

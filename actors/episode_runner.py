@@ -51,6 +51,8 @@ class EpisodeRunner:
         self.states = states
         self.goal = goal
         self.holding = ""
+        self.last_safe_z = 0.0
+        """Safe height of the last planned path (0 before the first)."""
         self.held_grasp: Any = None
         self.held_view: tuple[msgs.MarksReply, msgs.GroundTruth | None] | None = None
         self._next_view: tuple[msgs.MarksReply, msgs.GroundTruth | None] | None = None
@@ -310,7 +312,7 @@ class EpisodeRunner:
         view = self.held_view if held else None
         if not held:
             self.stage(k, a, f"subtask {k}: neutral pose")
-            result = await self.neutral(self._safe_z_hint())
+            result = await self.neutral(self.last_safe_z)
             if result.status != "succeeded":
                 raise StageFailure("execution_failure", f"neutral pose: {result.reason}")
         t = time.perf_counter()
@@ -550,7 +552,7 @@ class EpisodeRunner:
         from moka_rt.perception import encode_png
 
         if not self.holding:
-            await self.neutral(self._safe_z_hint())
+            await self.neutral(self.last_safe_z)
         after = await self.call("sim", "capture", msgs.CaptureRequest(), msgs.CameraFrame)
         answer = await self.goal_result(
             "reasoning",
@@ -679,10 +681,10 @@ class EpisodeRunner:
             safe_z = safe_height(
                 frame.depth, frame.intrinsics, frame.extrinsics, margin=self.cfg.safe_margin
             )
-            if held and hasattr(self, "_last_safe_z"):
+            if held and self.last_safe_z:
                 # The arm and the held tool are in this frame: its highest surface is the arm.
-                safe_z = self._last_safe_z
-            self._last_safe_z = safe_z
+                safe_z = self.last_safe_z
+            self.last_safe_z = safe_z
             state = self.states.latest()
             start_yaw = 0.0
             if state is not None:
@@ -695,9 +697,6 @@ class EpisodeRunner:
         if held:
             path = [p for p in path if p.phase not in (Phase.PRE_GRASP, Phase.DESCEND, Phase.CLOSE)]
         return path
-
-    def _safe_z_hint(self) -> float:
-        return getattr(self, "_last_safe_z", 0.0)
 
     # -- video and files -----------------------------------------------------------------------
 

@@ -95,8 +95,7 @@ class ReasoningActor(Actor[ReasoningConfig]):
                 msgs.TaskInfo,
                 timeout=self.config.call_timeout_s,
             )
-            request = _with_context(
-                request,
+            request = request.with_context(
                 OracleContext.for_plan(
                     [
                         Subtask(
@@ -157,8 +156,7 @@ class ReasoningActor(Actor[ReasoningConfig]):
             camera = PinholeCamera(
                 np.asarray(req.intrinsics, float), np.asarray(req.extrinsics, float)
             )
-            request = _with_context(
-                request,
+            request = request.with_context(
                 OracleContext.for_motion(
                     req.subtask, ground_truth_affordance(gt), req.markset, camera, req.table_z
                 ),
@@ -205,7 +203,7 @@ class ReasoningActor(Actor[ReasoningConfig]):
                 msgs.CheckReply,
                 timeout=cfg.call_timeout_s,
             )
-            request = _with_context(request, OracleContext.for_check(truth.success))
+            request = request.with_context(OracleContext.for_check(truth.success))
         try:
             verdict, text, attempts, latency, answer, error = await self._ask(request, parse_check)
         except VLMError as exc:
@@ -238,9 +236,3 @@ class ReasoningActor(Actor[ReasoningConfig]):
 
         store = ExampleStore(self.config.examples_dir)
         return store.select(self.config.num_examples, exclude_seed=self.config.exclude_seed)
-
-
-def _with_context(request, context):
-    import dataclasses
-
-    return dataclasses.replace(request, context=context)

@@ -161,13 +161,13 @@ class SimActor(Actor[SimConfig]):
                 cmd = self.commands.latest()
                 if cmd is not None and cmd.stamp_ns >= t:
                     break
-                await self.commands._inbox.wait()
+                await self.commands.wait()
             for acks in self.acks:
                 ack = acks.latest()
                 if ack is None or ack.stamp_ns < t - self._period_ns:
                     continue
                 while ack.stamp_ns < t:
-                    await acks._inbox.wait()
+                    await acks.wait()
                     ack = acks.latest()
 
         def tick(t: int, seq: int) -> None:

@@ -53,7 +53,7 @@ async def _drive(ctx, commands, periods: int, barrier_timeout_s: float) -> Locks
             latest = commands.latest()
             if latest is not None and latest.stamp_ns >= t:
                 return
-            await commands._inbox.wait()
+            await commands.wait()
 
     async def advance(_start: int, _end: int) -> None:
         await asyncio.sleep(0)

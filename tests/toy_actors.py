@@ -8,7 +8,7 @@ from pathlib import Path
 
 import msgspec
 
-from moka_rt.runtime import Actor, GoalContext, JobResult
+from moka_rt.runtime import Actor, GoalContext, JobResult, LockstepClock
 
 
 class Text(msgspec.Struct):
@@ -131,8 +131,8 @@ class Ticker(Actor[TickerConfig]):
     async def run(self) -> None:
         period = self.config.period_ms * 1_000_000
         clock = self.ctx.clock
-        while clock.now_ns() == 0 and getattr(clock, "started", True) is False:
-            await asyncio.sleep(0.01)
+        if isinstance(clock, LockstepClock):
+            await clock.wait_started()
         deadline = clock.now_ns()
         seq = 0
         while True:

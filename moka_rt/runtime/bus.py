@@ -148,8 +148,12 @@ class Bus:
             return
         publisher = self._publishers.get(key)
         if publisher is None:
-            publisher = self.session.declare_publisher(key)
-            self._publishers[key] = publisher
+            # Log events may be published from worker threads: declare each publisher once.
+            with self._lock:
+                publisher = self._publishers.get(key)
+                if publisher is None:
+                    publisher = self.session.declare_publisher(key)
+                    self._publishers[key] = publisher
         publisher.put(payload)
 
     def subscribe(self, key: str, inbox: Inbox) -> zenoh.Subscriber:

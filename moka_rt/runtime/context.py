@@ -337,12 +337,11 @@ class ActorContext:
     def metrics_snapshot(self) -> dict[str, float]:
         values = dict(self._counters)
         values.update(self._gauges)
-        for i, sub in enumerate(self._subscriptions):
+        for sub in self._subscriptions:
             tag = sub.key.removeprefix(self.keys.namespace + "/")
             values[f"sub.{tag}.dropped"] = sub.dropped
             values[f"sub.{tag}.depth"] = sub.depth
             values[f"sub.{tag}.decode_errors"] = sub.decode_errors
-            del i
         return values
 
     def publish_metrics(self) -> None:

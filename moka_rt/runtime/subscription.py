@@ -81,6 +81,10 @@ class Subscription(Generic[T]):
                 return message
         return None
 
+    async def wait(self) -> None:
+        """Return once an undelivered message is buffered (without taking it)."""
+        await self._inbox.wait()
+
     async def next(self, timeout: float | None = None) -> T:
         """The next undelivered message, waiting for it (``TimeoutError`` after ``timeout``)."""
         async with asyncio.timeout(timeout):
