@@ -15,6 +15,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from actors.single_query import SingleQueryFailure, SingleQueryPlanner
 from moka_rt import msgs
 from moka_rt.dataset.messages import BeginEpisode, EndEpisode, RecorderStatus, SubtaskStart
 from moka_rt.episode.record import (
@@ -58,6 +59,8 @@ class EpisodeRunner:
         self._next_view: tuple[msgs.MarksReply, msgs.GroundTruth | None] | None = None
         self.video_frames: list[np.ndarray] = []
         self._video_task: asyncio.Task[None] | None = None
+        self.single: SingleQueryPlanner | None = None
+        """The no-hierarchy ablation's planner (``hierarchy = false``), else None."""
 
     # -- helpers -------------------------------------------------------------------------------
 
@@ -200,17 +203,20 @@ class EpisodeRunner:
         write_atomic(folder / "plan_input.png", png)
         record.plan_image = "plan_input.png"
         self._start_video()
-        self.stage(0, 0, "planning (high-level query)")
-        plan = await self.goal_result(
-            "reasoning",
-            "plan",
-            msgs.PlanRequest(instruction=record.instruction, image_png=png),
-            msgs.PlanAnswer,
-            self.cfg.plan_timeout_s,
-        )
-        record.vlm_backend, record.vlm_model = plan.backend, plan.model
-        record.plan_text, record.plan_error = plan.text, plan.error
-        record.plan = plan.subtasks
+        if self.cfg.hierarchy:
+            self.stage(0, 0, "planning (high-level query)")
+            plan = await self.goal_result(
+                "reasoning",
+                "plan",
+                msgs.PlanRequest(instruction=record.instruction, image_png=png),
+                msgs.PlanAnswer,
+                self.cfg.plan_timeout_s,
+            )
+            record.vlm_backend, record.vlm_model = plan.backend, plan.model
+            record.plan_text, record.plan_error = plan.text, plan.error
+            record.plan = plan.subtasks
+        else:
+            plan = await self._single_plan(record, folder)
         if plan.error:
             record.outcome = "reasoning_failure"
             raise StageFailure("reasoning_failure", f"plan: {plan.error}")
@@ -258,6 +264,39 @@ class EpisodeRunner:
                     level="warning",
                 )
                 break
+
+    async def _single_plan(self, record: EpisodeRecord, folder: Path) -> msgs.PlanAnswer:
+        """The no-hierarchy ablation: one query on every object's marks gives the plan and each
+        subtask's first reply."""
+        self.stage(0, 0, "single query (plan and every motion, no hierarchy)")
+        self.single = SingleQueryPlanner(
+            self.call,
+            self.goal_result,
+            instruction=record.instruction,
+            objects=list(self.cfg.objects),
+            judge=self.cfg.judge,
+            marks_timeout_s=self.cfg.marks_timeout_s,
+            query_timeout_s=self.cfg.plan_timeout_s,
+        )
+        try:
+            view = await self.single.ask()
+        except SingleQueryFailure as exc:
+            raise StageFailure(exc.outcome, exc.reason) from exc
+        write_atomic(folder / "single_query_marks.png", view.marks.annotated_png)
+        record.plan_image = "single_query_marks.png"
+        answer = view.answer
+        record.vlm_backend, record.vlm_model = answer.backend, answer.model
+        record.plan_text, record.plan_error = answer.text, answer.error
+        record.plan = [step.subtask for step in answer.steps]
+        return msgs.PlanAnswer(
+            subtasks=record.plan,
+            text=answer.text,
+            attempts=answer.attempts,
+            backend=answer.backend,
+            model=answer.model,
+            latency_s=answer.latency_s,
+            error=answer.error,
+        )
 
     # -- one attempt ---------------------------------------------------------------------------
 
@@ -309,65 +348,24 @@ class EpisodeRunner:
 
         k, a = index + 1, rec.attempt
         held = bool(self.holding and self.holding == subtask.object_grasped)
-        view = self.held_view if held else None
         if not held:
             self.stage(k, a, f"subtask {k}: neutral pose")
             result = await self.neutral(self.last_safe_z)
             if result.status != "succeeded":
                 raise StageFailure("execution_failure", f"neutral pose: {result.reason}")
-        t = time.perf_counter()
-        if view is not None:
-            # The tool is in the hand, which hides it from the top camera: use the marks taken
-            # before it was grasped (the tool's points are rigid in the hand since then).
-            self.stage(
-                k, a, f"subtask {k}: marks from before the grasp of {subtask.object_grasped}"
+        if self.single is not None:
+            marks, truth, subtask, reply_text = await self._single_reply(
+                index, rec, timings, keep_holding
             )
-            marks, truth = view
         else:
-            self.stage(
-                k,
-                a,
-                f"subtask {k}: marks for {subtask.object_grasped or '-'} / "
-                f"{subtask.object_unattached or '-'}",
+            marks, truth, reply_text = await self._motion_reply(
+                index, subtask, rec, keep_holding, timings, next_subtask, held
             )
-            marks = await self._marks(subtask)
-            truth = None
-        timings["marks_s"] = time.perf_counter() - t
-        self._next_view = None
-        if keep_holding and next_subtask is not None:
-            # Marks for the next subtask now, while the tool still lies in view.
-            t = time.perf_counter()
-            self._next_view = (await self._marks(next_subtask), await self._ground_truth(index + 1))
-            timings["marks_s"] += time.perf_counter() - t
         rec.marks_image = f"subtask{k}_attempt{a}_marks.png"
         write_atomic(folder / rec.marks_image, marks.annotated_png)
-
-        self.stage(k, a, f"subtask {k}: motion query")
-        t = time.perf_counter()
-        answer = await self.goal_result(
-            "reasoning",
-            "motion",
-            msgs.MotionQuery(
-                subtask_index=index,
-                subtask=subtask,
-                annotated_png=marks.annotated_png,
-                markset=marks.markset,
-                intrinsics=marks.frame.intrinsics,
-                extrinsics=marks.frame.extrinsics,
-                task=self.task,
-                seed=self.seed,
-                ground_truth=truth,
-            ),
-            msgs.MotionAnswer,
-            self.cfg.motion_timeout_s,
-        )
-        elapsed = time.perf_counter() - t
-        timings["vlm_s"] = answer.latency_s
-        timings["reasoning_overhead_s"] = max(0.0, elapsed - answer.latency_s)
-        rec.reply_text, rec.reasoning_attempts = answer.text, answer.attempts
-        if answer.error or answer.reply is None:
-            raise StageFailure("reasoning_failure", answer.error or "no reply")
-        reply = rec.reply = answer.reply
+        reply = rec.reply
+        if reply is None:
+            raise StageFailure("reasoning_failure", "no reply")
 
         t = time.perf_counter()
         frame = DepthFrame.from_msg(marks.frame)
@@ -461,8 +459,98 @@ class EpisodeRunner:
             self.holding = ""
             raise StageFailure("execution_failure", "the subtask's success check is false")
         rec.outcome = "success"
-        if self.cfg.examples_dir:
-            self._save_example(index, subtask, marks, answer.text)
+        if self.cfg.examples_dir and self.single is None:
+            self._save_example(index, subtask, marks, reply_text)
+
+    async def _motion_reply(
+        self,
+        index: int,
+        subtask: msgs.PlannedSubtask,
+        rec: AttemptRecord,
+        keep_holding: bool,
+        timings: dict[str, float],
+        next_subtask: msgs.PlannedSubtask | None,
+        held: bool,
+    ) -> tuple[msgs.MarksReply, msgs.GroundTruth | None, str]:
+        """Marks of the subtask's objects and the low-level query on them (with the hierarchy):
+        the marks, the ground truth as of their image when it is older than now, the reply's
+        text; the validated reply goes to ``rec.reply``."""
+        k, a = index + 1, rec.attempt
+        view = self.held_view if held else None
+        t = time.perf_counter()
+        if view is not None:
+            # The tool is in the hand, which hides it from the top camera: use the marks taken
+            # before it was grasped (the tool's points are rigid in the hand since then).
+            self.stage(
+                k, a, f"subtask {k}: marks from before the grasp of {subtask.object_grasped}"
+            )
+            marks, truth = view
+        else:
+            self.stage(
+                k,
+                a,
+                f"subtask {k}: marks for {subtask.object_grasped or '-'} / "
+                f"{subtask.object_unattached or '-'}",
+            )
+            marks = await self._marks(subtask)
+            truth = None
+        timings["marks_s"] = time.perf_counter() - t
+        self._next_view = None
+        if keep_holding and next_subtask is not None:
+            # Marks for the next subtask now, while the tool still lies in view.
+            t = time.perf_counter()
+            self._next_view = (await self._marks(next_subtask), await self._ground_truth(index + 1))
+            timings["marks_s"] += time.perf_counter() - t
+        self.stage(k, a, f"subtask {k}: motion query")
+        t = time.perf_counter()
+        answer = await self.goal_result(
+            "reasoning",
+            "motion",
+            msgs.MotionQuery(
+                subtask_index=index,
+                subtask=subtask,
+                annotated_png=marks.annotated_png,
+                markset=marks.markset,
+                intrinsics=marks.frame.intrinsics,
+                extrinsics=marks.frame.extrinsics,
+                task=self.task,
+                seed=self.seed,
+                ground_truth=truth,
+            ),
+            msgs.MotionAnswer,
+            self.cfg.motion_timeout_s,
+        )
+        elapsed = time.perf_counter() - t
+        timings["vlm_s"] = answer.latency_s
+        timings["reasoning_overhead_s"] = max(0.0, elapsed - answer.latency_s)
+        rec.reply_text, rec.reasoning_attempts = answer.text, answer.attempts
+        if answer.error or answer.reply is None:
+            raise StageFailure("reasoning_failure", answer.error or "no reply")
+        rec.reply = answer.reply
+        return marks, truth, answer.text
+
+    async def _single_reply(
+        self, index: int, rec: AttemptRecord, timings: dict[str, float], keep_holding: bool
+    ) -> tuple[msgs.MarksReply, msgs.GroundTruth | None, msgs.PlannedSubtask, str]:
+        """Subtask ``index``'s step of the single query (a fresh query on a retry)."""
+        assert self.single is not None
+        k, a = index + 1, rec.attempt
+        self.stage(k, a, f"subtask {k}: " + ("single query's step" if a == 1 else "single query"))
+        try:
+            view, step, truth = await self.single.step(index, a)
+        except SingleQueryFailure as exc:
+            raise StageFailure(exc.outcome, exc.reason) from exc
+        if not view.charged:
+            view.charged = True
+            timings["marks_s"] = view.marks_s
+            timings["vlm_s"] = view.answer.latency_s
+            timings["reasoning_overhead_s"] = max(0.0, view.query_s - view.answer.latency_s)
+        rec.reply_text, rec.reasoning_attempts = view.answer.text, view.answer.attempts
+        rec.reply = step.reply
+        # A tool kept in the hand for the next subtask: that step's points are on this image,
+        # taken before the grasp (like the hierarchy's marks of the next subtask).
+        self._next_view = (view.marks, None) if keep_holding else None
+        return view.marks, truth, step.subtask, view.answer.text
 
     def _save_example(
         self, index: int, subtask: msgs.PlannedSubtask, marks: msgs.MarksReply, reply_text: str

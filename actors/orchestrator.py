@@ -42,6 +42,11 @@ class OrchestratorConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
     """Save each successful subtask's (annotated image, subtask, reply) here for in-context
     mode ("" = do not save)."""
     check: Literal["sim", "vlm"] = "sim"
+    hierarchy: bool = True
+    """Ablation switch: ``false`` asks one query for the plan and every subtask's motion, on
+    an image with every object's marks (the paper's "without hierarchy")."""
+    objects: list[str] = []
+    """Without the hierarchy: the objects to mark ([] = the sim's task objects)."""
     judge: bool = True
     """In simulation, judge each reply against the ground-truth parts before executing."""
     execute_misjudged: bool = True

@@ -9,6 +9,7 @@ import msgspec
 import numpy as np
 
 from moka_rt import msgs
+from moka_rt.perception.errors import ObjectNotFoundError
 from moka_rt.perception.segmenter import Segmenter
 from moka_rt.runtime import Actor
 
@@ -87,25 +88,28 @@ class PerceptionActor(Actor[PerceptionConfig]):
         return await sub.next(timeout=self.config.stream_timeout_s)
 
     async def marks(self, req: msgs.MarksRequest) -> msgs.MarksReply:
-        from moka_rt.perception.annotate import annotate_subtask
+        from moka_rt.perception.annotate import annotate_objects, annotate_subtask
 
         frame = await self._frame(req.camera)
         rgb = frame.rgb.to_numpy()
-        names = [n for n in (req.object_grasped, req.object_unattached) if n]
-        found = await self._segmenter(req.camera).segment(rgb, names) if names else {}
-        masks = {name: m.mask for name, m in found.items()}
         cfg = self.config
-        annotated = await self.ctx.run_blocking(
-            annotate_subtask,
-            rgb,
-            masks,
-            req.object_grasped,
-            req.object_unattached,
+        sizes = dict(
             grid_rows=cfg.grid_rows,
             grid_cols=cfg.grid_cols,
             num_boundary=cfg.num_boundary,
             min_area=cfg.min_area,
         )
+        if req.objects:
+            masks = await self._visible_masks(rgb, req.objects, req.camera)
+            names = list(masks)
+            annotated = await self.ctx.run_blocking(annotate_objects, rgb, masks, names, **sizes)
+        else:
+            names = [n for n in (req.object_grasped, req.object_unattached) if n]
+            found = await self._segmenter(req.camera).segment(rgb, names) if names else {}
+            masks = {name: m.mask for name, m in found.items()}
+            annotated = await self.ctx.run_blocking(
+                annotate_subtask, rgb, masks, req.object_grasped, req.object_unattached, **sizes
+            )
         self.ctx.event(
             "marks",
             f"marked {', '.join(names) or 'no objects'}: {len(annotated.markset.marks)} points",
@@ -125,6 +129,36 @@ class PerceptionActor(Actor[PerceptionConfig]):
             ],
             frame=frame,
         )
+
+    async def _visible_masks(
+        self, rgb: np.ndarray, names: list[str], camera: str
+    ) -> dict[str, np.ndarray]:
+        """Masks of those of ``names`` that the segmenter finds, in the order given (one
+        request; one per name when some are missing). A pixel belongs to the first object
+        whose mask covers it (a part named before its whole: the drawer, then the rest of the
+        cabinet); what is left too small to mark is dropped."""
+        from moka_rt.runtime import RemoteError
+
+        segmenter = self._segmenter(camera)
+        try:
+            found = await segmenter.segment(rgb, names)
+        except (ObjectNotFoundError, RemoteError):
+            found = {}
+            for name in names:
+                try:
+                    found.update(await segmenter.segment(rgb, [name]))
+                except (ObjectNotFoundError, RemoteError) as exc:
+                    self.ctx.log.info("not marking %r: %s", name, exc)
+        masks: dict[str, np.ndarray] = {}
+        taken = np.zeros(rgb.shape[:2], dtype=bool)
+        for name in names:
+            if name not in found:
+                continue
+            own = found[name].mask & ~taken
+            if int(own.sum()) >= self.config.min_area:
+                masks[name] = own
+                taken |= own
+        return masks
 
     async def shutdown(self) -> None:
         if getattr(self, "http_segmenter", None) is not None:

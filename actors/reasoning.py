@@ -1,11 +1,12 @@
 """The ``reasoning`` actor: the VLM queries of MOKA as cancellable goals.
 
-``reasoning/plan`` (high-level: instruction + image -> subtasks) and ``reasoning/motion``
-(low-level: subtask + annotated image -> keypoints, waypoints, angle). Each reply is parsed and
-validated against what was drawn; a bad reply is re-asked with the error stated, a bounded number
-of times, then answered as a reasoning failure. The HTTP wait is async, so the event loop stays
-free while the VLM thinks. With the ``oracle`` backend the simulator's ground truth answers
-(``sim/task``, ``sim/ground_truth``).
+``reasoning/plan`` (high-level: instruction + image -> subtasks), ``reasoning/motion``
+(low-level: subtask + annotated image -> keypoints, waypoints, angle) and ``reasoning/single``
+(the no-hierarchy ablation: both in one query on an image of every object's marks). Each reply
+is parsed and validated against what was drawn; a bad reply is re-asked with the error stated,
+a bounded number of times, then answered as a reasoning failure. The HTTP wait is async, so the
+event loop stays free while the VLM thinks. With the ``oracle`` backend the simulator's ground
+truth answers (``sim/task``, ``sim/ground_truth``).
 """
 
 from __future__ import annotations
@@ -24,8 +25,6 @@ class ReasoningConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     vlm: VLMConfig = msgspec.field(default_factory=VLMConfig)
     reasks: int = 2
     """Re-asks after an invalid reply, each stating what was wrong."""
-    hierarchy: bool = True
-    """Ablation switch: ``false`` asks one query for every subtask (see the README)."""
     point_descriptions: bool = True
     """Ablation switch: ``false`` leaves the keypoint and waypoint definitions out."""
     chain_of_thought: bool = True
@@ -48,11 +47,7 @@ class ReasoningActor(Actor[ReasoningConfig]):
         self.ctx.serve_goal("plan", self.plan, msgs.PlanRequest)
         self.ctx.serve_goal("motion", self.motion, msgs.MotionQuery)
         self.ctx.serve_goal("check", self.check, msgs.CheckQuery)
-        if not self.config.hierarchy:
-            raise ValueError(
-                "reasoning.hierarchy = false (the single-query ablation) is not "
-                "supported by the orchestrator yet; use the default true"
-            )
+        self.ctx.serve_goal("single", self.single, msgs.SingleQuery)
         self.ctx.event(
             "vlm",
             f"VLM backend {self.config.vlm.backend}"
@@ -185,6 +180,83 @@ class ReasoningActor(Actor[ReasoningConfig]):
             model=answer.model if answer else cfg.vlm.model,
             latency_s=latency,
             error=error,
+        )
+
+    async def single(self, req: msgs.SingleQuery, goal: GoalContext) -> msgs.SingleAnswer:
+        from moka_rt.reasoning.prompting import single_query_request
+        from moka_rt.reasoning.replies import parse_single
+        from moka_rt.reasoning.vlm.base import VLMError
+
+        cfg = self.config
+        self.backend.new_episode()
+        request = single_query_request(
+            req.instruction,
+            req.annotated_png,
+            req.markset,
+            point_descriptions=cfg.point_descriptions,
+            chain_of_thought=cfg.chain_of_thought,
+        )
+        if cfg.vlm.backend == "oracle":
+            request = request.with_context(await self._single_context(req))
+
+        def parse(text: str) -> list[msgs.SingleStep]:
+            return [
+                msgs.SingleStep(subtask=subtask, reply=reply)
+                for subtask, reply in parse_single(text, req.markset)
+            ]
+
+        try:
+            steps, text, attempts, latency, answer, error = await self._ask(request, parse)
+        except VLMError as exc:
+            return msgs.SingleAnswer(
+                steps=[],
+                text="",
+                attempts=0,
+                backend=self._backend(),
+                model=cfg.vlm.model,
+                latency_s=0.0,
+                error=f"VLM: {exc}",
+            )
+        return msgs.SingleAnswer(
+            steps=steps or [],
+            text=text,
+            attempts=attempts,
+            backend=answer.backend if answer else self._backend(),
+            model=answer.model if answer else cfg.vlm.model,
+            latency_s=latency,
+            error=error,
+        )
+
+    async def _single_context(self, req: msgs.SingleQuery):
+        """The oracle's context of a single query: the task's subtasks and ground truths."""
+        from moka_rt.reasoning.oracle import OracleContext, PinholeCamera
+        from moka_rt.sim.tasks.base import Subtask
+        from moka_rt.sim.wire import ground_truth_affordance
+
+        cfg = self.config
+        info = await self.ctx.call(
+            cfg.sim_actor, "task", msgs.Empty(), msgs.TaskInfo, timeout=cfg.call_timeout_s
+        )
+        truths = list(req.ground_truths)
+        for index in range(len(truths), len(info.subtasks)):
+            truths.append(
+                await self.ctx.call(
+                    cfg.sim_actor,
+                    "ground_truth",
+                    msgs.SubtaskIndex(index=index),
+                    msgs.GroundTruth,
+                    timeout=cfg.call_timeout_s,
+                )
+            )
+        return OracleContext.for_single(
+            [
+                Subtask(s.instruction, s.object_grasped, s.object_unattached, s.motion_direction)
+                for s in info.subtasks
+            ],
+            [ground_truth_affordance(gt) for gt in truths[: len(info.subtasks)]],
+            req.markset,
+            PinholeCamera(np.asarray(req.intrinsics, float), np.asarray(req.extrinsics, float)),
+            req.table_z,
         )
 
     async def check(self, req: msgs.CheckQuery, goal: GoalContext) -> msgs.CheckAnswer:

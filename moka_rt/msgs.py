@@ -293,6 +293,38 @@ class MotionAnswer(Msg):
     error: str = ""
 
 
+class SingleQuery(Msg):
+    """The no-hierarchy ablation: plan and every subtask's motion in one query, on an image
+    with every object's marks."""
+
+    instruction: str
+    annotated_png: bytes
+    markset: MarkSet
+    intrinsics: list[list[float]]
+    extrinsics: list[list[float]]
+    table_z: float = 0.0
+    ground_truths: list[GroundTruth] = []
+    """Simulation only: each subtask's ground truth as of the image (the oracle asks the sim
+    when they are not given)."""
+
+
+class SingleStep(Msg):
+    subtask: PlannedSubtask
+    reply: MotionReply
+
+
+class SingleAnswer(Msg):
+    """The validated steps, or ``error`` (a reasoning failure) after the bounded re-asks."""
+
+    steps: list[SingleStep]
+    text: str
+    attempts: int
+    backend: str
+    model: str
+    latency_s: float
+    error: str = ""
+
+
 class CheckQuery(Msg):
     """A VLM yes/no success check of subtask ``subtask_index`` on before/after images."""
 
@@ -318,11 +350,13 @@ class CheckAnswer(Msg):
 
 
 class MarksRequest(Msg):
-    """Mark a subtask's objects on a fresh frame of ``camera``."""
+    """Mark a subtask's objects on a fresh frame of ``camera``; or, when ``objects`` is given
+    (the no-hierarchy single query), every one of those that is visible, ``P``, ``Q``, ``R``..."""
 
     object_grasped: str = ""
     object_unattached: str = ""
     camera: str = "top"
+    objects: list[str] = []
 
 
 class MarksReply(Msg):

@@ -93,3 +93,21 @@ async def test_marks_on_a_task_scene(tmp_path):
                     timeout=30,
                 )
                 assert all(m.label.startswith("Q") for m in push.markset.marks)
+
+                # The no-hierarchy image: every visible object, one letter each, in the order
+                # asked; a part before its whole keeps its pixels; a name not found is left out.
+                every = await ctx.call(
+                    "perception",
+                    "marks",
+                    msgs.MarksRequest(objects=["broom", "unicorn", "glasses", "glasses_case"]),
+                    msgs.MarksReply,
+                    timeout=30,
+                )
+                names = [m.name for m in every.masks]
+                assert names == ["broom", "glasses", "glasses_case"]
+                letters = {m.object: m.label[0] for m in every.markset.marks}
+                assert letters == {"broom": "P", "glasses": "Q", "glasses_case": "R"}
+                stacked = np.stack([m.mask.to_numpy().astype(bool) for m in every.masks])
+                assert stacked.sum(axis=0).max() == 1, "each pixel belongs to one object"
+                for mark in every.markset.marks:
+                    assert stacked[names.index(mark.object), mark.y, mark.x]

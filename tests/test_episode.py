@@ -215,3 +215,38 @@ def test_replay_reproduces_a_recorded_episode(tmp_path):
     texts = [a.reply_text for s in recorded.subtasks for a in s.attempts]
     assert [a.reply_text for s in replayed.subtasks for a in s.attempts] == texts
     assert "api_key" not in record.read_text().lower()
+
+
+def test_no_hierarchy_asks_one_query_on_every_object_and_a_retry_asks_it_again(tmp_path):
+    """The paper's ablation: plan and motion in one query on every object's marks; a reply
+    judged wrong is a reasoning failure, and the retry marks the scene and asks again."""
+    run = subprocess.run(
+        episode_args(
+            tmp_path,
+            "drawer_closing",
+            free_port(),
+            "orchestrator.hierarchy=false",
+            "reasoning.vlm.oracle_wrong_keypoint_rate=1.0",
+            "reasoning.vlm.oracle_inject_first=1",
+            "orchestrator.execute_misjudged=false",
+            "orchestrator.video_hz=0",
+        ),
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    assert "single query" in run.stdout and "motion query" not in run.stdout
+    folder, record = only_episode(tmp_path)
+    assert record.success and record.plan_image == "single_query_marks.png"
+    assert (folder / "single_query_marks.png").stat().st_size > 0
+    (sub,) = record.subtasks
+    first, second = sub.attempts[:2]
+    assert first.outcome == "reasoning_failure" and first.motion_status == ""
+    assert any("target keypoint" in p for p in first.judged_problems)
+    assert second.outcome == "success" and second.reply_text != first.reply_text
+    # Every object of the scene was marked, one letter each, the task's part first: the
+    # drawer's marks are P (with the hierarchy, an unattached object's are Q).
+    assert second.reply.target_keypoint.startswith("P")
+    assert first.timings["vlm_s"] >= 0 and "vlm_s" in second.timings

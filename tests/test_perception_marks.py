@@ -158,3 +158,32 @@ def test_png_of_masks() -> None:
         encode_png(np.zeros((4, 4), dtype=np.float32))
     with pytest.raises(PerceptionError):
         decode_png(b"not a png")
+
+
+def test_every_object_gets_its_own_letter_and_colour_without_overlapping_labels() -> None:
+    from moka_rt.perception import draw_object_marks, layout_object_marks
+    from moka_rt.perception.marks import OBJECT_COLORS
+
+    names = ["drawer", "cabinet", "can", "banana"]
+    points = [crowded(5, (150 + 110 * i, 240), 40, seed=i) for i in range(len(names))]
+    objects = list(zip(names, points, strict=True))
+    image, markset = draw_object_marks(scene(), objects, GRID)
+    labels = [m.label for m in markset.marks]
+    assert labels == [f"{letter}{i}" for letter in "PQRS" for i in range(1, 6)]
+    assert [m.object for m in markset.marks] == [n for n in names for _ in range(5)]
+    layout = layout_object_marks(GRID, objects)
+    assert [p.color for p in layout.placed[::5]] == list(OBJECT_COLORS[:4])
+    for a, b in itertools.combinations(layout.placed, 2):
+        assert not boxes_overlap(a.label_box, b.label_box), (a.mark.label, b.mark.label)
+    # The first two objects look as the hierarchy's grasped and unattached objects do.
+    assert layout.placed[0].color == GRASPED_COLOR and layout.placed[5].color == UNATTACHED_COLOR
+    assert image.shape == (H, W, 3)
+
+
+def test_more_objects_than_letters_is_a_clear_error() -> None:
+    from moka_rt.perception import layout_object_marks
+    from moka_rt.perception.marks import OBJECT_PREFIXES
+
+    objects = [(f"thing{i}", np.array([[10 + i, 10]])) for i in range(len(OBJECT_PREFIXES) + 1)]
+    with pytest.raises(MarkError, match="at most"):
+        layout_object_marks(GRID, objects)

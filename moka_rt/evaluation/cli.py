@@ -76,11 +76,6 @@ def main(args: argparse.Namespace) -> int:
         seeds = parse_seeds(args.seeds)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    if args.ablation == "no-hierarchy":
-        raise ConfigError(
-            "--ablation no-hierarchy: the single-query ablation is not supported "
-            "by the orchestrator yet"
-        )
     if args.workers < 1:
         raise ConfigError("--workers must be at least 1")
     overrides = list(args.overrides)

@@ -26,7 +26,7 @@ from moka_rt.runtime.keys import Keys
 
 ABLATIONS: dict[str, list[str]] = {
     "none": [],
-    "no-hierarchy": ["reasoning.hierarchy=false"],
+    "no-hierarchy": ["orchestrator.hierarchy=false"],
     "no-point-descriptions": ["reasoning.point_descriptions=false"],
     "no-cot": ["reasoning.chain_of_thought=false"],
 }

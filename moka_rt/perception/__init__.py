@@ -23,7 +23,13 @@ from moka_rt.perception.lifting import (
     project,
     waypoint_from_tile,
 )
-from moka_rt.perception.marks import MarkLayout, draw_marks, layout_marks
+from moka_rt.perception.marks import (
+    MarkLayout,
+    draw_marks,
+    draw_object_marks,
+    layout_marks,
+    layout_object_marks,
+)
 from moka_rt.perception.png import decode_png, encode_png
 from moka_rt.perception.segmenter import HttpSegmenter, Segmenter, SegmentMask, SimSegmenter
 
@@ -50,8 +56,10 @@ __all__ = [
     "deproject",
     "draw_affordance",
     "draw_marks",
+    "draw_object_marks",
     "encode_png",
     "layout_marks",
+    "layout_object_marks",
     "nearest_valid_depth",
     "project",
     "propose_keypoints",

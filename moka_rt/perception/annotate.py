@@ -3,7 +3,7 @@ grid (DESIGN.md section 1, steps 3 and 4)."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,7 +11,7 @@ import numpy as np
 from moka_rt import msgs
 from moka_rt.perception.grid import TileGrid
 from moka_rt.perception.keypoints import propose_keypoints
-from moka_rt.perception.marks import draw_marks
+from moka_rt.perception.marks import draw_marks, draw_object_marks
 from moka_rt.perception.png import encode_png
 
 
@@ -56,4 +56,26 @@ def annotate_subtask(
         unattached = (object_unattached, points)
     annotated, markset = draw_marks(rgb, grasped, unattached, grid)
     boxes = {name: mask_box(masks[name]) for name in (object_grasped, object_unattached) if name}
+    return AnnotatedImage(annotated, encode_png(annotated), markset, boxes)
+
+
+def annotate_objects(
+    rgb: np.ndarray,
+    masks: Mapping[str, np.ndarray],
+    names: Sequence[str],
+    *,
+    grid_rows: int = 5,
+    grid_cols: int = 5,
+    num_boundary: int = 5,
+    min_area: int = 50,
+) -> AnnotatedImage:
+    """Every named object's keypoints, labelled ``P``, ``Q``, ``R``, ... in the order of
+    ``names``, with the grid: the image of the no-hierarchy single query."""
+    height, width = rgb.shape[:2]
+    grid = TileGrid(width, height, rows=grid_rows, cols=grid_cols)
+    objects = [
+        (name, propose_keypoints(masks[name], num_boundary, min_area=min_area)) for name in names
+    ]
+    annotated, markset = draw_object_marks(rgb, objects, grid)
+    boxes = {name: mask_box(masks[name]) for name in names}
     return AnnotatedImage(annotated, encode_png(annotated), markset, boxes)

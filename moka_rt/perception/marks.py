@@ -1,7 +1,9 @@
 """Marks drawn on the camera image for the low-level VLM query (DESIGN.md section 1 steps 3-4).
 
 Candidate keypoints on the grasped object are red dots ``P1..Pn``, those on the unattached object
-blue dots ``Q1..Qn``; the waypoint grid and its tile names lie underneath. Each label is placed
+blue dots ``Q1..Qn``; the waypoint grid and its tile names lie underneath. The no-hierarchy
+ablation marks every object at once (:func:`draw_object_marks`): ``P``, ``Q``, ``R``, ... one
+letter and colour per object. Each label is placed
 by trying offsets around its dot (eight directions, growing distances) and keeping the one that
 collides least with the labels already placed, the dots and the tile names, inside the image; a
 label pushed away from its dot gets a thin leader line. :func:`layout_marks` computes the layout
@@ -10,6 +12,7 @@ alone, :func:`draw_marks` draws it and returns the :class:`msgs.MarkSet` that tr
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -32,6 +35,18 @@ from moka_rt.perception.grid import TileGrid
 
 GRASPED_COLOR: Color = (255, 0, 0)
 UNATTACHED_COLOR: Color = (0, 0, 255)
+OBJECT_PREFIXES = "PQRSTUVWXYZABCDEFGHJKLMNO"
+"""Label letters of the objects marked together, in order (no ``I``: it reads as a 1)."""
+OBJECT_COLORS: tuple[Color, ...] = (
+    GRASPED_COLOR,
+    UNATTACHED_COLOR,
+    (0, 150, 0),
+    (200, 0, 200),
+    (230, 120, 0),
+    (0, 150, 170),
+    (120, 60, 0),
+    (90, 0, 160),
+)
 
 ObjectPoints = tuple[str, np.ndarray]
 """An object's name and its keypoints, ``(n, 2)`` integer ``(x, y)`` pixels."""
@@ -88,16 +103,43 @@ def layout_marks(
     style: Style | None = None,
 ) -> MarkLayout:
     """Labels and label positions for the keypoints of both objects on ``grid``'s image."""
+    entries = [
+        (prefix, color, entry)
+        for prefix, color, entry in (
+            ("P", GRASPED_COLOR, grasped),
+            ("Q", UNATTACHED_COLOR, unattached),
+        )
+        if entry is not None
+    ]
+    return _layout(grid, entries, style)
+
+
+def layout_object_marks(
+    grid: TileGrid, objects: Sequence[ObjectPoints], *, style: Style | None = None
+) -> MarkLayout:
+    """Labels and label positions for the keypoints of every object in ``objects``, the n-th
+    object's labelled with the n-th letter of :data:`OBJECT_PREFIXES`."""
+    if len(objects) > len(OBJECT_PREFIXES):
+        raise MarkError(
+            f"{len(objects)} objects to mark, at most {len(OBJECT_PREFIXES)} fit one image"
+        )
+    entries = [
+        (OBJECT_PREFIXES[i], OBJECT_COLORS[i % len(OBJECT_COLORS)], entry)
+        for i, entry in enumerate(objects)
+    ]
+    return _layout(grid, entries, style)
+
+
+def _layout(
+    grid: TileGrid,
+    entries: Sequence[tuple[str, Color, ObjectPoints]],
+    style: Style | None,
+) -> MarkLayout:
     style = style or Style.for_image(grid.width, grid.height)
     marks: list[tuple[msgs.Mark, Color]] = []
-    for prefix, color, entry in (
-        ("P", GRASPED_COLOR, grasped),
-        ("Q", UNATTACHED_COLOR, unattached),
-    ):
-        if entry is not None:
-            name, points = entry
-            for i, (x, y) in enumerate(_checked_points(points, grid, name), start=1):
-                marks.append((msgs.Mark(f"{prefix}{i}", x, y, name), color))
+    for prefix, color, (name, points) in entries:
+        for i, (x, y) in enumerate(_checked_points(points, grid, name), start=1):
+            marks.append((msgs.Mark(f"{prefix}{i}", x, y, name), color))
     dot = style.dot_radius + 1
     dots = np.array(
         [(m.x - dot, m.y - dot, m.x + dot + 1, m.y + dot + 1) for m, _ in marks], dtype=np.int64
@@ -122,13 +164,30 @@ def draw_marks(
     style: Style | None = None,
 ) -> tuple[np.ndarray, msgs.MarkSet]:
     """The annotated copy of ``rgb`` (grid, tile names, dots, labels) and its metadata."""
+    _check_image(rgb, grid)
+    layout = layout_marks(grid, grasped, unattached, style=style)
+    return render_layout(rgb, layout, grid), layout.markset(grid)
+
+
+def draw_object_marks(
+    rgb: np.ndarray,
+    objects: Sequence[ObjectPoints],
+    grid: TileGrid,
+    *,
+    style: Style | None = None,
+) -> tuple[np.ndarray, msgs.MarkSet]:
+    """The annotated copy of ``rgb`` with every object's marks (:func:`layout_object_marks`)."""
+    _check_image(rgb, grid)
+    layout = layout_object_marks(grid, objects, style=style)
+    return render_layout(rgb, layout, grid), layout.markset(grid)
+
+
+def _check_image(rgb: np.ndarray, grid: TileGrid) -> None:
     if rgb.shape != (grid.height, grid.width, 3) or rgb.dtype != np.uint8:
         raise MarkError(
             f"image must be {grid.height}x{grid.width}x3 uint8 to match the grid, "
             f"got {rgb.shape} {rgb.dtype}"
         )
-    layout = layout_marks(grid, grasped, unattached, style=style)
-    return render_layout(rgb, layout, grid), layout.markset(grid)
 
 
 def render_layout(rgb: np.ndarray, layout: MarkLayout, grid: TileGrid) -> np.ndarray:
