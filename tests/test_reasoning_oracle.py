@@ -255,6 +255,34 @@ async def test_injected_error_rates_match_the_configured_rates(rate: float) -> N
     assert tile_errors / (2 * trials) == pytest.approx(rate, abs=0.06)
 
 
+@pytest.mark.parametrize("rate", [0.2, 0.5])
+async def test_one_error_per_reply_at_the_reply_rate(rate: float) -> None:
+    clean = parse_motion(await ask_motion(OracleBackend(), motion_context()), SWEEP_SCENE, SWEEP)
+    keys = (
+        "grasp_keypoint",
+        "function_keypoint",
+        "target_keypoint",
+        "pre_contact_tile",
+        "post_contact_tile",
+    )
+    wrong_replies = 0
+    trials = 300
+    for seed in range(trials):
+        config = VLMConfig(oracle_error_rate=rate, oracle_seed=seed)
+        reply = parse_motion(
+            await ask_motion(OracleBackend(config), motion_context()), SWEEP_SCENE, SWEEP
+        )
+        wrong = [k for k in keys if getattr(reply, k) != getattr(clean, k)]
+        assert len(wrong) <= 1, wrong
+        wrong_replies += bool(wrong)
+        for key in wrong:
+            if key.endswith("_tile"):
+                assert _tile_distance(getattr(reply, key), getattr(clean, key)) >= 2
+            else:
+                assert getattr(reply, key)[0] == getattr(clean, key)[0], "same object"
+    assert wrong_replies / trials == pytest.approx(rate, abs=0.06)
+
+
 async def test_injected_order_rate() -> None:
     subtasks = (
         Subtask("Unplug the cable.", "plug", "laptop", "pull out"),

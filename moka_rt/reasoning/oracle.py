@@ -197,6 +197,7 @@ class OracleBackend:
                 oracle_wrong_keypoint_rate=0.0,
                 oracle_wrong_tile_rate=0.0,
                 oracle_wrong_order_rate=0.0,
+                oracle_error_rate=0.0,
             )
         )
         inject = ErrorInjector(rates, rng)
@@ -315,6 +316,11 @@ class OracleBackend:
                     height = "above"
             fields[f"{phase}_tile"] = inject.tile(tile, tiles)
             fields[f"{phase}_height"] = height
+        fields = inject.one_error(
+            fields,
+            {"grasp_keypoint": on_p, "function_keypoint": on_p, "target_keypoint": on_q},
+            tiles,
+        )
         fields["target_angle"] = truth.target_angle
         why = (
             f"grasp the {grasped or 'nothing'} at {fields['grasp_keypoint'] or 'no mark'}, "

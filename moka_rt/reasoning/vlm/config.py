@@ -57,6 +57,10 @@ class VLMConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_fields
     oracle_wrong_keypoint_rate: float = 0.0
     oracle_wrong_tile_rate: float = 0.0
     oracle_wrong_order_rate: float = 0.0
+    oracle_error_rate: float = 0.0
+    """The share of motion replies that hold one error: a wrong keypoint (another mark of the
+    same object) or a wrong tile (2 or more tiles away), the field chosen at random among those
+    the reply sets; on top of the per-field rates."""
     oracle_seed: int = 0
     oracle_inject_first: int = 0
     """Inject errors only into the first N askings of the same question (same text, any
@@ -67,6 +71,7 @@ class VLMConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_fields
             "oracle_wrong_keypoint_rate",
             "oracle_wrong_tile_rate",
             "oracle_wrong_order_rate",
+            "oracle_error_rate",
         ):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
