@@ -13,7 +13,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from actors.episode_runner import EpisodeRunner, StageFailure
+from actors.episode_requests import StageFailure
+from actors.episode_runner import EpisodeRunner
 from moka_rt import msgs
 from moka_rt.dataset.messages import SubtaskStart
 from moka_rt.episode.record import AttemptRecord, EpisodeRecord, SubtaskRecord
