@@ -134,7 +134,9 @@ class EpisodeAttempts(EpisodeStages):
         rec.affordance_image = f"subtask{k}_attempt{a}_affordance.png"
         write_atomic(folder / rec.affordance_image, encode_png(picture))
 
-        misjudged = await self._judge(index, reply, affordance, marks, rec, truth)
+        misjudged = await self._judge(
+            index, reply, affordance, marks, rec, truth, subtask.object_unattached
+        )
         if misjudged and not self.cfg.execute_misjudged:
             raise StageFailure(
                 "reasoning_failure",

@@ -134,9 +134,10 @@ class EpisodeStages(EpisodeRequests):
         marks: msgs.MarksReply,
         rec: AttemptRecord,
         truth: msgs.GroundTruth | None = None,
+        unattached: str | None = None,
     ) -> bool:
         """Judge the reply against the ground truth as of its image (``truth`` when the image
-        is older than now)."""
+        is older than now); ``unattached`` is the subtask's unattached object."""
         if not self.cfg.judge:
             return False
         from moka_rt.episode.judge import judge_reply
@@ -152,6 +153,7 @@ class EpisodeStages(EpisodeRequests):
             marks.markset,
             np.asarray(marks.frame.intrinsics),
             np.asarray(marks.frame.extrinsics),
+            unattached=unattached,
         )
         if rec.judged_problems:
             self.ctx.event(

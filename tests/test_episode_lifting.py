@@ -104,6 +104,11 @@ def test_a_free_target_without_unattached_marks_is_no_mistake():
     assert judge_reply(reply, lifted, truth, markset, K, T) == []
     markset.marks = _markset().marks
     assert judge_reply(reply, lifted, truth, markset, K, T)
+    # Without the hierarchy every object is marked: another object's marks do not make the
+    # free target a missing keypoint when the subtask names no unattached object.
+    assert judge_reply(reply, lifted, truth, markset, K, T, unattached="") == []
+    named = next(m.object for m in markset.marks if m.label.startswith("Q"))
+    assert judge_reply(reply, lifted, truth, markset, K, T, unattached=named.upper())
 
 
 def _tile_of(markset: msgs.MarkSet, point: np.ndarray) -> str:

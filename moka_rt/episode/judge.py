@@ -18,6 +18,7 @@ from moka_rt import msgs
 from moka_rt.motion.affordance import Affordance3D
 from moka_rt.perception.grid import TileGrid
 from moka_rt.perception.lifting import project
+from moka_rt.reasoning.validation import object_key
 from moka_rt.sim.tasks.base import GroundTruthAffordance
 
 
@@ -37,7 +38,12 @@ def _tile_distance(grid: TileGrid, a: str, b: str) -> int:
     return round(max(col, row))
 
 
-def _has_unattached_marks(markset: msgs.MarkSet) -> bool:
+def _has_unattached_marks(markset: msgs.MarkSet, unattached: str | None) -> bool:
+    """Whether the unattached object was marked: marks on ``unattached`` when it is named
+    (every object's marks share one image without the hierarchy), else any blue ``Q`` mark."""
+    if unattached is not None:
+        wanted = object_key(unattached)
+        return bool(wanted) and any(object_key(mark.object) == wanted for mark in markset.marks)
     return any(mark.label.startswith("Q") for mark in markset.marks)
 
 
@@ -49,11 +55,13 @@ def judge_reply(
     intrinsics: np.ndarray,
     extrinsics: np.ndarray,
     config: JudgeConfig | None = None,
+    unattached: str | None = None,
 ) -> list[str]:
     """What is wrong with the reply, in words; empty when it matches the ground truth.
 
     A function keypoint is only judged when the ground truth's function point is a distinct
-    part (not the grasp point itself)."""
+    part (not the grasp point itself). ``unattached`` names the subtask's unattached object
+    (None: the object whose marks are the blue ``Q`` ones)."""
     cfg = config or JudgeConfig()
     problems: list[str] = []
     for name, label in (
@@ -69,7 +77,7 @@ def judge_reply(
             continue
         if expected is None:
             continue
-        if chosen is None and name == "target" and not _has_unattached_marks(markset):
+        if chosen is None and name == "target" and not _has_unattached_marks(markset, unattached):
             continue
         if chosen is None:
             problems.append(
