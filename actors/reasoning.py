@@ -303,8 +303,14 @@ class ReasoningActor(Actor[ReasoningConfig]):
     def _backend(self) -> str:
         return self.config.vlm.backend
 
-    def _examples(self) -> list:
+    def _examples(self, req: msgs.MotionQuery) -> list:
+        """Successful examples of the same task and subtask, never from the query's own seed."""
         from moka_rt.reasoning.examples import ExampleStore
 
         store = ExampleStore(self.config.examples_dir)
-        return store.select(self.config.num_examples, exclude_seed=self.config.exclude_seed)
+        return store.select(
+            self.config.num_examples,
+            exclude_seed=req.seed,
+            task=req.task or None,
+            subtask_index=req.subtask_index,
+        )

@@ -250,3 +250,51 @@ def test_no_hierarchy_asks_one_query_on_every_object_and_a_retry_asks_it_again(t
     # drawer's marks are P (with the hierarchy, an unattached object's are Q).
     assert second.reply.target_keypoint.startswith("P")
     assert first.timings["vlm_s"] >= 0 and "vlm_s" in second.timings
+
+
+def _motion_requests(transcript: Path) -> list[dict]:
+    lines = [json.loads(line) for line in transcript.read_text().splitlines()]
+    return [line["request"] for line in lines if line["request"]["purpose"] == "motion"]
+
+
+def test_in_context_mode_shows_successes_of_other_seeds_before_the_query(tmp_path):
+    """A success saves its (annotated image, subtask, reply); an in-context episode on another
+    seed puts it before its own query as a user turn and the assistant's reply, and an episode
+    on the saved seed itself never sees it."""
+    examples = tmp_path / "examples"
+
+    def episode(name: str, seed: int, *sets: str) -> Path:
+        out = tmp_path / name
+        out.mkdir()
+        transcript = out / "transcript.jsonl"
+        run = subprocess.run(
+            episode_args(
+                out,
+                "drawer_closing",
+                free_port(),
+                f"sim.seed={seed}",
+                f'reasoning.vlm.record="{transcript}"',
+                "orchestrator.video_hz=0",
+                *sets,
+            ),
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+        return transcript
+
+    episode("source", 3, f'orchestrator.examples_dir="{examples}"')
+    saved = list(examples.glob("*/*"))
+    assert len(saved) == 1
+    in_context = ('reasoning.mode="in-context"', f'reasoning.examples_dir="{examples}"')
+    (other,) = _motion_requests(episode("other", 4, *in_context))
+    roles = [m["role"] for m in other["messages"]]
+    assert roles == ["system", "user", "assistant", "user"], roles
+    example_reply = other["messages"][2]["parts"][0]["text"]
+    (source,) = _motion_requests(tmp_path / "source" / "transcript.jsonl")
+    assert len(source["messages"]) == 2
+    assert example_reply.strip() and "target_keypoint" in example_reply
+    (own,) = _motion_requests(episode("own", 3, *in_context))
+    assert [m["role"] for m in own["messages"]] == ["system", "user"], "its own seed is excluded"
