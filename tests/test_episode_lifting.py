@@ -1,7 +1,9 @@
-"""Lifting a reply to 3D: putting an object down brings its bottom, centred, onto the target."""
+"""Lifting a reply to 3D: putting an object down brings its bottom, centred, onto the target;
+inserting and sweeping with a held object use the surfaces around the masks, not the tops."""
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -20,7 +22,7 @@ T = np.array([[1.0, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, CAMERA_Z], [0, 0, 0, 1]]
 
 
 def _scene() -> tuple[DepthFrame, dict[str, np.ndarray]]:
-    """A 4 cm tall block (pixels 30..50 x 50..70) and a 1 cm deep tray floor elsewhere."""
+    """A 4 cm tall block (pixels 30..50 x 50..70), a 1 cm tall tray and an 8 mm crumb on it."""
     depth = np.full((H, W), CAMERA_Z, dtype=np.float32)
     block = np.zeros((H, W), bool)
     block[50:70, 30:50] = True
@@ -28,13 +30,18 @@ def _scene() -> tuple[DepthFrame, dict[str, np.ndarray]]:
     tray = np.zeros((H, W), bool)
     tray[40:80, 100:140] = True
     depth[tray] = CAMERA_Z - 0.01
-    return DepthFrame(depth, K, T), {"block": block, "tray": tray}
+    crumb = np.zeros((H, W), bool)
+    crumb[43:49, 129:135] = True
+    depth[crumb] = CAMERA_Z - 0.018
+    return DepthFrame(depth, K, T), {"block": block, "tray": tray, "crumb": crumb}
 
 
 def _markset() -> msgs.MarkSet:
     marks = [
         msgs.Mark(label="P1", x=32, y=52, object="block"),
+        msgs.Mark(label="P2", x=47, y=67, object="block"),
         msgs.Mark(label="Q1", x=120, y=60, object="tray"),
+        msgs.Mark(label="Q2", x=131, y=45, object="crumb"),
     ]
     tiles = [
         msgs.Tile(name=f"{c}{r}", x0=i * 32, y0=(5 - r) * 24, x1=(i + 1) * 32, y1=(6 - r) * 24)
@@ -150,3 +157,50 @@ def test_a_tile_is_read_on_the_anchors_plane_not_on_the_surface_it_shows():
         CAMERA_Z - aff.post_contact[2]
     )
     assert 128 <= u < 160 and 48 <= v < 72
+
+
+def _world_xy(pixel: tuple[float, float], z: float) -> np.ndarray:
+    return (np.array(pixel) - K[:2, 2]) / F * (CAMERA_Z - z) * np.array([1, -1])
+
+
+def test_inserting_puts_the_hidden_lower_end_at_the_surface_the_object_stands_on():
+    """Inserting the block's end (its own function mark): the mark lies on the block's top,
+    4 cm above the end that goes in; the end is at the table around the block."""
+    frame, masks = _scene()
+    reply = msgs.MotionReply(
+        grasp_keypoint="P1",
+        function_keypoint="P2",
+        target_keypoint="Q1",
+        pre_contact_tile="d3",
+        post_contact_tile="d3",
+        pre_contact_height="above",
+        target_angle="downward",
+    )
+    cfg = LiftingConfig()
+    aff = lift_affordance(reply, _markset(), masks, frame, config=cfg)
+    assert np.allclose(aff.function[:2], _world_xy((47, 67), 0.04), atol=1e-6)
+    assert aff.function[2] == pytest.approx(0.0, abs=1e-6)
+    assert aff.target[2] == pytest.approx(0.01 + cfg.place_clearance, abs=1e-6)
+
+
+def test_sweeping_slides_the_tools_underside_on_the_surface_under_the_swept_thing():
+    frame, masks = _scene()
+    reply = msgs.MotionReply(
+        grasp_keypoint="P1",
+        function_keypoint="P2",
+        target_keypoint="Q2",
+        pre_contact_tile="d4",
+        post_contact_tile="e4",
+        target_angle="right",
+    )
+    aff = lift_affordance(reply, _markset(), masks, frame)
+    assert aff.function[2] == pytest.approx(0.0, abs=1e-6)  # the block's underside, not its top
+    assert aff.target[2] == pytest.approx(0.01, abs=1e-6)  # the tray under the crumb
+    assert np.allclose(aff.target[:2], _world_xy((131, 45), 0.018), atol=1e-6)
+    assert aff.pre_contact[2] == pytest.approx(0.01, abs=1e-6)
+    assert aff.post_contact[2] == pytest.approx(0.01, abs=1e-6)
+    # Coming down onto the target from above is no sweep: the marked heights are kept.
+    above = msgspec.structs.replace(reply, pre_contact_height="above")
+    aff = lift_affordance(above, _markset(), masks, frame)
+    assert aff.function[2] == pytest.approx(0.04, abs=1e-6)
+    assert aff.target[2] == pytest.approx(0.018, abs=1e-6)

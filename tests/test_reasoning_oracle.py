@@ -153,6 +153,40 @@ async def test_push_with_nothing_grasped() -> None:
     assert int(reply.post_contact_tile[1]) > int(reply.pre_contact_tile[1]), "forward = up"
 
 
+async def test_a_sweep_along_the_rows_names_two_tiles_in_the_targets_row() -> None:
+    """The sweep's start is just across a row boundary from its target and its end: read alone
+    its tile is in the row above, and lifting would sweep diagonally. A diagonal sweep keeps
+    the tiles it reads."""
+    straight = GroundTruthAffordance(
+        grasp=SWEEP_TRUTH.grasp,
+        function=SWEEP_TRUTH.function,
+        target=np.array([0.592, -0.13, 0.01]),
+        pre_contact=np.array([0.598, 0.05, 0.01]),
+        post_contact=np.array([0.590, -0.40, 0.01]),
+        target_angle="right",
+    )
+    assert expected_tile(straight.pre_contact, 0.01) == "c4"
+    assert expected_tile(straight.target, 0.01) == "d3"
+    text = await ask_motion(OracleBackend(), motion_context(straight))
+    reply = parse_motion(text, SWEEP_SCENE, SWEEP)
+    assert (reply.pre_contact_tile, reply.post_contact_tile) == ("c3", "e3")
+    diagonal = GroundTruthAffordance(
+        grasp=SWEEP_TRUTH.grasp,
+        function=SWEEP_TRUTH.function,
+        target=np.array([0.592, -0.13, 0.01]),
+        pre_contact=np.array([0.70, 0.05, 0.01]),
+        post_contact=np.array([0.45, -0.40, 0.01]),
+        target_angle="right",
+    )
+    text = await ask_motion(OracleBackend(), motion_context(diagonal))
+    reply = parse_motion(text, SWEEP_SCENE, SWEEP)
+    assert (reply.pre_contact_tile, reply.post_contact_tile) == (
+        expected_tile(diagonal.pre_contact, 0.01),
+        expected_tile(diagonal.post_contact, 0.01),
+    )
+    assert reply.pre_contact_tile[1] != reply.post_contact_tile[1]
+
+
 async def test_plan_and_check_replies() -> None:
     subtasks = (
         Subtask("Put the glasses into the case.", "glasses", "glasses case", "place"),

@@ -24,6 +24,24 @@ its mask, so the object arrives centred on the target whatever part of it was gr
 target is raised by ``place_clearance`` so the object is let go just above the surface it is
 put on.
 
+Inserting a part of the held object (``downward`` with a function keypoint of its own on the
+grasped object, e.g. the stem end of roses standing in a holder) moves that part, the object's
+lower end, into the target. The top camera cannot see a lower end (it is under the object or
+in its holder) and the mark nearest it lies higher up the object, on whatever surface shows
+there; a function point lifted there ends up to 10 cm too high, and the part is then driven
+into the bottom of the target. Its height is taken as that of the surface the object stands on
+(the same ring around its mask), its position from the mark; the target is raised by
+``place_clearance`` as for putting down.
+
+Sweeping with a held tool (a horizontal ``target_angle``, a function keypoint of its own on the
+grasped object, a target keypoint, both waypoints at the ``same`` height) slides the tool's
+working part along the surface the swept things lie on. Both keypoints are seen from above: the
+function mark on the tool's top (the top of a 4.4 cm roller, of a 4 cm broom head), the target
+mark on the top of what is swept. The tool is then driven its own height into the surface (the
+arm stalls, or the tool is squeezed out of the hand). Both heights are taken from the rings
+around the masks instead: the function point at the surface the tool lay on (its underside),
+the target at the surface the swept things lie on.
+
 This is MOKA's tile semantics made deterministic: a tile is a region, and the point taken in it
 is the one that best continues the motion through the target (``waypoint_mode = "nearest"``);
 ``"sample"`` draws a pixel uniformly in the tile as the paper describes, ``"centre"`` takes the
@@ -181,6 +199,39 @@ def _putting_down(reply: msgs.MotionReply) -> bool:
     )
 
 
+HORIZONTAL_ANGLES = frozenset({"forward", "backward", "left", "right"})
+
+
+def _tool_on(reply: msgs.MotionReply, markset: msgs.MarkSet) -> bool:
+    """Whether the reply's function keypoint is a point of its own on the grasped object."""
+    if not (
+        reply.grasp_keypoint
+        and reply.function_keypoint
+        and reply.function_keypoint != reply.grasp_keypoint
+    ):
+        return False
+    grasped = _mark(markset, reply.grasp_keypoint).object
+    return _mark(markset, reply.function_keypoint).object == grasped
+
+
+def _sweeping(reply: msgs.MotionReply, markset: msgs.MarkSet) -> bool:
+    return bool(
+        reply.target_angle in HORIZONTAL_ANGLES
+        and reply.target_keypoint
+        and reply.pre_contact_tile
+        and reply.post_contact_tile
+        and reply.pre_contact_height == "same"
+        and reply.post_contact_height == "same"
+        and _tool_on(reply, markset)
+    )
+
+
+def _inserting(reply: msgs.MotionReply, markset: msgs.MarkSet) -> bool:
+    return bool(
+        reply.target_angle == "downward" and reply.target_keypoint and _tool_on(reply, markset)
+    )
+
+
 def lift_affordance(
     reply: msgs.MotionReply,
     markset: msgs.MarkSet,
@@ -209,6 +260,20 @@ def lift_affordance(
         if bottom is not None:
             function = np.array([*_mask_centre_xy(mask.astype(bool), frame), bottom])
             target = target + np.array([0.0, 0.0, cfg.place_clearance])
+    elif _inserting(reply, markset) and function is not None and target is not None:
+        mask = masks.get(_mark(markset, reply.grasp_keypoint).object)
+        bottom = None if mask is None else support_height(mask, frame, cfg.support_ring_px)
+        if bottom is not None:
+            function = np.array([function[0], function[1], bottom])
+            target = target + np.array([0.0, 0.0, cfg.place_clearance])
+    elif _sweeping(reply, markset) and function is not None and target is not None:
+        tool = masks.get(_mark(markset, reply.grasp_keypoint).object)
+        swept = masks.get(_mark(markset, reply.target_keypoint).object)
+        underside = None if tool is None else support_height(tool, frame, cfg.support_ring_px)
+        surface = None if swept is None else support_height(swept, frame, cfg.support_ring_px)
+        if underside is not None and surface is not None:
+            function = np.array([function[0], function[1], underside])
+            target = np.array([target[0], target[1], surface])
     anchor = next((p for p in (target, function, grasp) if p is not None), None)
     pre = post = None
     if reply.pre_contact_tile or reply.post_contact_tile:

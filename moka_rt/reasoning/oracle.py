@@ -5,10 +5,12 @@ good VLM would write (a line of reasoning, then the JSON in a code fence), so th
 validation run for real. It reads what it needs from an :class:`OracleContext`: the task's
 subtasks for a plan; for a motion, the subtask's ground-truth affordance, the MarkSet that was
 drawn and the top camera, to project world points to pixels and pick the nearest marks and the
-tiles that contain the waypoints. Errors can be injected per field at set rates (wrong keypoint:
-another mark of the same object; wrong tile: one 2+ tiles away; wrong order: two subtasks
-swapped), drawn from a generator seeded by ``oracle_seed`` and the request's digest, so the same
-request always gets the same answer. Its replies name it: backend ``oracle``.
+tiles that contain the waypoints (both in the target's row or column when the motion runs along
+the image's rows or columns, as a VLM names a sideways sweep). Errors can be injected per
+field at set rates (wrong keypoint: another mark of the same object; wrong tile: one 2+ tiles
+away; wrong order: two subtasks swapped), drawn from a generator seeded by ``oracle_seed`` and
+the request's digest, so the same request always gets the same answer. Its replies name it:
+backend ``oracle``.
 """
 
 from __future__ import annotations
@@ -140,6 +142,49 @@ def tile_at(markset: MarkSet, u: float, v: float) -> str:
     column = min(int(u * markset.grid_cols / markset.width), markset.grid_cols - 1)
     row_from_top = min(int(v * markset.grid_rows / markset.height), markset.grid_rows - 1)
     return f"{string.ascii_lowercase[column]}{markset.grid_rows - row_from_top}"
+
+
+STRAIGHT_SLOPE = float(np.tan(np.deg2rad(22.5)))
+"""A waypoint motion this close to the image's rows (or columns) is straight along them."""
+
+
+def _tile_cell(name: str) -> tuple[int, int]:
+    """(column, row) of a chess-style tile name: ``c4`` -> (2, 4)."""
+    return string.ascii_lowercase.index(name[0]), int(name[1:])
+
+
+def _straight_tiles(
+    markset: MarkSet,
+    camera: PinholeCamera,
+    truth: GroundTruthAffordance,
+    anchor: np.ndarray | None,
+    reference_z: float,
+    pre: str,
+    post: str,
+) -> tuple[str, str]:
+    """The pre- and post-contact tiles, in the anchor's row (column) when the ground-truth motion
+    runs along the image's rows (columns).
+
+    Lifting moves from one tile's centre toward the other's, so tiles read independently turn a
+    sweep that runs near a row boundary into a diagonal one (b3 -> c4: 45 degrees off, and
+    only 70 % as far along the sweep). A VLM asked for a sideways sweep names two tiles in one
+    row, the row of what it sweeps; each tile moves by one row (column) at most.
+    """
+    if not pre or not post or pre == post or anchor is None:
+        return pre, post
+    if truth.pre_contact is None or truth.post_contact is None:
+        return pre, post
+    u0, v0 = camera.project(np.array([*truth.pre_contact[:2], reference_z]))
+    u1, v1 = camera.project(np.array([*truth.post_contact[:2], reference_z]))
+    du, dv = abs(u1 - u0), abs(v1 - v0)
+    (pc, pr), (qc, qr) = _tile_cell(pre), _tile_cell(post)
+    ac, ar = _tile_cell(tile_at(markset, *camera.project(anchor)))
+    if dv <= STRAIGHT_SLOPE * du and abs(pr - ar) <= 1 and abs(qr - ar) <= 1:
+        pr = qr = ar
+    elif du <= STRAIGHT_SLOPE * dv and abs(pc - ac) <= 1 and abs(qc - ac) <= 1:
+        pc = qc = ac
+    letters = string.ascii_lowercase
+    return f"{letters[pc]}{pr}", f"{letters[qc]}{qr}"
 
 
 def _fenced(value: Any) -> str:
@@ -302,6 +347,7 @@ class OracleBackend:
             "function_keypoint": inject.keypoint(function, on_p),
             "target_keypoint": inject.keypoint(target, on_q),
         }
+        read: dict[str, str] = {}
         for phase, point in (
             ("pre_contact", truth.pre_contact),
             ("post_contact", truth.post_contact),
@@ -314,8 +360,13 @@ class OracleBackend:
                 tile = tile_at(markset, u, v)
                 if point[2] - reference_z > self.above_threshold_m:
                     height = "above"
-            fields[f"{phase}_tile"] = inject.tile(tile, tiles)
+            read[phase] = tile
             fields[f"{phase}_height"] = height
+        pre_tile, post_tile = _straight_tiles(
+            markset, camera, truth, anchor, reference_z, read["pre_contact"], read["post_contact"]
+        )
+        fields["pre_contact_tile"] = inject.tile(pre_tile, tiles)
+        fields["post_contact_tile"] = inject.tile(post_tile, tiles)
         fields = inject.one_error(
             fields,
             {"grasp_keypoint": on_p, "function_keypoint": on_p, "target_keypoint": on_q},

@@ -34,10 +34,19 @@ BLOOM_RADIUS = 0.011
 GRASP_BELOW_TOP = 0.02
 """The stem is grasped this far (m) below its top: the pads end below the bloom and the hand's
 underside (4.7 cm above the fingertip centre) stays above it."""
-HOLDER_HALF = (0.03, 0.03, 0.025)
-"""Rose holder block half extents (m); the stem stands in a hole through its middle."""
-HOLE_HALF = 0.007
-"""Half width (m) of the holder's square hole: a 1 cm stem leans at most ~2 degrees."""
+HOLDER_HEIGHT = 0.05
+"""Height (m) of the rose holder: a thin square tube standing on the table, with a floor."""
+HOLDER_WALL = 0.002
+"""Wall thickness (m) of the holder tube. Its outside (7.6 mm from the stem's axis) stays under
+the bloom in the top view, so the surface the top camera sees around the roses is the table the
+holder stands on: that is where lifting puts the stem end, which the camera cannot see. A
+6 cm block around the stem put it on the block's top, 4.4 cm too high."""
+HOLE_HALF = 0.0056
+"""Half width (m) of the holder's square hole: a snug fit, so a 1 cm stem leans at most
+~1.5 degrees (0.6 mm play at the floor and at the top of the 5 cm walls). With 2 mm of play it
+kept falling over to ~5 degrees for seconds after the scene was built, the bloom 20 cm up moved
+by up to 17 mm between the top camera's frame and the grasp, and the descending jaws landed on
+it."""
 VASE_RADIUS = 0.032
 """Vase opening radius (m)."""
 VASE_HEIGHT = 0.12
@@ -81,13 +90,13 @@ class FlowerArrangement(SceneTask):
 
     def _build_holder(self, spec: mujoco.MjSpec, xy: np.ndarray, yaw: float, top: float) -> None:
         holder = add_object(spec, "holder", (*xy, top), yaw, free=False)
-        hx, hy, hz = HOLDER_HALF
+        hz, wall = HOLDER_HEIGHT / 2, HOLDER_WALL / 2
+        outer = HOLE_HALF + HOLDER_WALL
         green = (0.25, 0.45, 0.3, 1.0)
-        add_geom(holder, "holder/floor", BOX, (hx, hy, 0.003), (0, 0, 0.003), green)
-        wall = (hx - HOLE_HALF) / 2
+        add_geom(holder, "holder/floor", BOX, (outer, outer, 0.003), (0, 0, 0.003), green)
         for name, half, pos in (
-            ("xp", (wall, hy, hz), (HOLE_HALF + wall, 0, hz)),
-            ("xn", (wall, hy, hz), (-HOLE_HALF - wall, 0, hz)),
+            ("xp", (wall, outer, hz), (HOLE_HALF + wall, 0, hz)),
+            ("xn", (wall, outer, hz), (-HOLE_HALF - wall, 0, hz)),
             ("yp", (HOLE_HALF, wall, hz), (0, HOLE_HALF + wall, hz)),
             ("yn", (HOLE_HALF, wall, hz), (0, -HOLE_HALF - wall, hz)),
         ):

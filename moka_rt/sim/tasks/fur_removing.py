@@ -37,7 +37,12 @@ FUR_HALF_HEIGHT = 0.0035
 LIFTED = 0.03
 """The remover counts as lifted in hand this far (m) above the table (and touching the robot)."""
 SWEEP_RUN_UP = 0.05
-"""The roller starts this far (m) before the nearest fur piece."""
+"""The roller starts at least this far (m) before the nearest fur piece."""
+SWEEP_START_OUTSIDE = 0.01
+"""The roller also starts at least this far (m) outside the sweater's near edge: the sweep
+crosses the whole patch, edge to edge, as one sweeps a sweater. Starting on the patch, 7-8 cm
+before the fur, put the sweep's start and end in one top-camera tile in 4 seeds of 10, and a
+reply with both waypoints in one tile has no sweep at all."""
 SWEEP_PAST_EDGE = 0.06
 """The roller ends this far (m) beyond the sweater's edge."""
 
@@ -55,9 +60,9 @@ class FurRemoving(SceneTask):
         Subtask(
             instruction="Sweep the fur off the sweater with the fur remover.",
             object_grasped="lint_roller",
-            object_unattached="sweater",
-            motion_direction="move the roller across the sweater toward its edge, "
-            "pushing the fur off",
+            object_unattached="fur",
+            motion_direction="roll the roller across the sweater through the fur, pushing "
+            "the fur off the sweater's edge",
         ),
     )
     aliases = {  # noqa: RUF012
@@ -194,7 +199,8 @@ class FurRemoving(SceneTask):
         z = sweater[2] + SWEATER_HALF[2] + ROLLER_SITE_HEIGHT + 0.001
         centre = np.array([*np.mean(fur, 0)[:2], z])
         side = centre - direction * ((centre - sweater) @ direction)
-        pre = side + direction * (along.min() - SWEEP_RUN_UP)
+        start = min(along.min() - SWEEP_RUN_UP, -(SWEATER_HALF[1] + SWEEP_START_OUTSIDE))
+        pre = side + direction * start
         target = side + direction * along.mean()
         post = side + direction * (SWEATER_HALF[1] + SWEEP_PAST_EDGE)
         for p in (pre, target, post):
@@ -229,7 +235,7 @@ class FurRemoving(SceneTask):
             target_angle=direction_word(post - pre),
             grasp_yaw=yaw,
             release=False,
-            parts={**parts, "function": "lint_roller/roller", "target": "sweater"},
+            parts={**parts, "function": "lint_roller/roller", "target": "fur"},
         )
 
     def scripted_solution(

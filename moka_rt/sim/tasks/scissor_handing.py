@@ -37,9 +37,16 @@ BLADE_SIDE = 0.02
 ZONE_HALF = (0.08, 0.07, 0.09)
 """Person's hand zone half extents (m): a box above the table edge."""
 ZONE_LIFT = 0.08
-"""The zone box starts this high (m) above the table: the scissors are held out, in the air."""
+"""The zone box starts this high (m) above the table: the scissors must be up in the hand (its
+palm is 10 cm up), not on the table below it."""
+FINGERS_HALF = (0.035, 0.045, 0.008)
+"""Half extents (m) of the person's outstretched fingers: 9 cm long toward the table centre, so
+scissors let go with their handles in the hand, up to 4 cm short of the palm, have their pivot
+(about their centre of mass, 4.5 cm from the handles) over the fingers and stay in the hand."""
 HANDOVER_ALIGN = np.cos(np.deg2rad(35.0))
 """The handle-to-blade axis must point within 35 degrees of away-from-the-person."""
+HANDOVER_APPROACH = 0.1
+"""The handles are lowered into the hand from this far (m) above it."""
 
 
 class ScissorHanding(SceneTask):
@@ -82,15 +89,19 @@ class ScissorHanding(SceneTask):
         zone.first_site().pos = [0, 0, ZONE_LIFT + ZONE_HALF[2]]
         skin = vary_colour(rng, (0.9, 0.72, 0.6, 1.0))
         palm_z = ZONE_LIFT + 0.02
-        # A visual-only open hand reaching in over the far (+y) edge.
-        for name, kind, size, pos, quat in (
-            ("palm", BOX, (0.04, 0.045, 0.01), (0, 0.04, palm_z), None),
-            ("thumb", BOX, (0.022, 0.008, 0.008), (0.05, 0.025, palm_z), yaw_quat(0.6)),
-            ("fingers", BOX, (0.035, 0.02, 0.008), (0, -0.02, palm_z), None),
+        # An open hand held still, palm up, reaching in over the far (+y) edge. The palm and
+        # the outstretched fingers are solid: the robot lets go of the scissors once their
+        # handles are in the hand, and the hand holds them there (scissors let go over a
+        # visual-only hand fell through it to the table). The thumb is visual only.
+        for name, kind, size, pos, quat, solid in (
+            ("palm", BOX, (0.04, 0.045, 0.01), (0, 0.04, palm_z), None, True),
+            ("thumb", BOX, (0.022, 0.008, 0.008), (0.05, 0.025, palm_z), yaw_quat(0.6), False),
+            ("fingers", BOX, FINGERS_HALF, (0, -FINGERS_HALF[1], palm_z), None, True),
         ):
             geom = add_geom(zone, f"person_hand/{name}", kind, size, pos, skin, quat=quat)
-            geom.contype = 0
-            geom.conaffinity = 0
+            if not solid:
+                geom.contype = 0
+                geom.conaffinity = 0
         return ("scissors", "person_hand")
 
     def _build_scissors(
@@ -188,13 +199,16 @@ class ScissorHanding(SceneTask):
                 release=False,
                 parts={"grasp": "scissors/blades"},
             )
+        # The handles come down into the open hand from above and stay there: a handover ends
+        # at the hand, it does not sweep past it (a post-contact beyond the target would carry
+        # the handles out of the hand zone).
         zone = predicates.site_pos(data, "person_hand_zone")
         away = self._away_from_person(data)
         return GroundTruthAffordance(
             grasp=blades,
             function=predicates.site_pos(data, "scissors/handles"),
             target=zone,
-            pre_contact=zone + 0.1 * away,
+            pre_contact=motions.lifted(zone, HANDOVER_APPROACH),
             post_contact=zone,
             target_angle=direction_word(-away),
             grasp_yaw=yaw,
