@@ -50,47 +50,56 @@ class PerceptionActor(Actor[PerceptionConfig]):
         self._frames: dict[str, object] = {}
         self.ctx.serve("marks", self.marks, msgs.MarksRequest)
 
-    def _segmenter(self, camera: str) -> Segmenter:
+    def _segmenter(self, camera: str, frame_seq: int = -1) -> Segmenter:
+        """The configured segmenter; the sim's segments the captured frame ``frame_seq`` (its
+        segmentation was rendered with it), or renders one now for -1."""
         from moka_rt.perception import SimSegmenter
 
         if self.http_segmenter is not None:
             return self.http_segmenter
 
         async def sim_masks(names: list[str]) -> dict[str, np.ndarray]:
-            return await self._sim_masks(names, camera)
+            return await self._sim_masks(names, camera, frame_seq)
 
         return SimSegmenter(sim_masks)
 
-    async def _sim_masks(self, names: list[str], camera: str) -> dict[str, np.ndarray]:
+    async def _sim_masks(
+        self, names: list[str], camera: str, frame_seq: int
+    ) -> dict[str, np.ndarray]:
         reply = await self.ctx.call(
             self.config.camera_actor,
             "segment",
-            msgs.SegmentRequest(names=list(names), camera=camera),
+            msgs.SegmentRequest(names=list(names), camera=camera, frame_seq=frame_seq),
             msgs.SegmentReply,
             timeout=self.config.call_timeout_s,
         )
         return {m.name: m.mask.to_numpy().astype(bool) for m in reply.masks}
 
-    async def _frame(self, camera: str) -> msgs.CameraFrame:
+    async def _frame(self, camera: str) -> tuple[msgs.CameraFrame, int]:
+        """A fresh frame of ``camera`` and the seq its sim segmentation is kept under (-1:
+        none kept, e.g. a streamed frame)."""
         if self.config.frame_source == "capture":
-            return await self.ctx.call(
+            segmented = self.http_segmenter is None
+            frame = await self.ctx.call(
                 self.config.camera_actor,
                 "capture",
-                msgs.CaptureRequest(camera=camera),
+                msgs.CaptureRequest(camera=camera, segmentation=segmented),
                 msgs.CameraFrame,
                 timeout=self.config.call_timeout_s,
             )
+            return frame, frame.seq if segmented else -1
         sub = self._frames.get(camera)
         if sub is None:
             sub = self._frames[camera] = self.ctx.subscribe(
                 self.ctx.keys.camera(camera), msgs.CameraFrame
             )
-        return await sub.next(timeout=self.config.stream_timeout_s)
+        return await sub.next(timeout=self.config.stream_timeout_s), -1
 
     async def marks(self, req: msgs.MarksRequest) -> msgs.MarksReply:
         from moka_rt.perception.annotate import annotate_objects, annotate_subtask
 
-        frame = await self._frame(req.camera)
+        frame, frame_seq = await self._frame(req.camera)
+        segmenter = self._segmenter(req.camera, frame_seq)
         rgb = frame.rgb.to_numpy()
         cfg = self.config
         sizes = dict(
@@ -100,12 +109,12 @@ class PerceptionActor(Actor[PerceptionConfig]):
             min_area=cfg.min_area,
         )
         if req.objects:
-            masks = await self._visible_masks(rgb, req.objects, req.camera)
+            masks = await self._visible_masks(rgb, req.objects, segmenter)
             names = list(masks)
             annotated = await self.ctx.run_blocking(annotate_objects, rgb, masks, names, **sizes)
         else:
             names = [n for n in (req.object_grasped, req.object_unattached) if n]
-            found = await self._segmenter(req.camera).segment(rgb, names) if names else {}
+            found = await segmenter.segment(rgb, names) if names else {}
             masks = {name: m.mask for name, m in found.items()}
             annotated = await self.ctx.run_blocking(
                 annotate_subtask, rgb, masks, req.object_grasped, req.object_unattached, **sizes
@@ -131,7 +140,7 @@ class PerceptionActor(Actor[PerceptionConfig]):
         )
 
     async def _visible_masks(
-        self, rgb: np.ndarray, names: list[str], camera: str
+        self, rgb: np.ndarray, names: list[str], segmenter: Segmenter
     ) -> dict[str, np.ndarray]:
         """Masks of those of ``names`` that the segmenter finds, in the order given (one
         request; one per name when some are missing). A pixel belongs to the first object
@@ -139,7 +148,6 @@ class PerceptionActor(Actor[PerceptionConfig]):
         cabinet); what is left too small to mark is dropped."""
         from moka_rt.runtime import RemoteError
 
-        segmenter = self._segmenter(camera)
         try:
             found = await segmenter.segment(rgb, names)
         except (ObjectNotFoundError, RemoteError):

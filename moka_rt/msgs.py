@@ -102,11 +102,17 @@ class CaptureRequest(Msg):
     camera: str = "top"
     publish: bool = True
     """Also publish the frame on ``<ns>/camera/<camera>/rgbd``."""
+    segmentation: bool = False
+    """Also render the segmentation of this frame and keep it for ``sim/segment`` with the
+    frame's ``seq`` (the last few such frames are kept)."""
 
 
 class SegmentRequest(Msg):
     names: list[str]
     camera: str = "top"
+    frame_seq: int = -1
+    """Segment the captured frame with this ``seq`` (captured with ``segmentation``), so the
+    masks are of exactly that image; -1: render the segmentation now."""
 
 
 class ObjectMask(Msg):
@@ -177,6 +183,8 @@ class GroundTruth(Msg):
     grasp_yaw: float | None = None
     release: bool = True
     parts: dict[str, str] = {}
+    target_region: list[float] = []
+    """``[x, y, yaw, half_x, half_y]``: a container's floor where any target is as good."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -204,3 +204,36 @@ def test_sweeping_slides_the_tools_underside_on_the_surface_under_the_swept_thin
     aff = lift_affordance(above, _markset(), masks, frame)
     assert aff.function[2] == pytest.approx(0.04, abs=1e-6)
     assert aff.target[2] == pytest.approx(0.018, abs=1e-6)
+
+
+def test_a_target_anywhere_on_a_containers_floor_is_no_mistake():
+    """A put-down into a box: the ground truth's spot is one good place of many; a target
+    over the floor region passes the judge, one beside the box does not."""
+    markset = _markset()
+    reply = msgs.MotionReply(grasp_keypoint="P1", target_keypoint="Q1", target_angle="downward")
+    spot = np.array([0.03, 0.03, 0.02])
+    truth = GroundTruthAffordance(
+        grasp=np.array([-0.04, 0.04, 0.04]),
+        function=None,
+        target=spot,
+        pre_contact=None,
+        post_contact=None,
+        target_angle="downward",
+        target_region=(0.0, 0.0, np.pi / 4, 0.05, 0.02),
+    )
+
+    def lifted(target: np.ndarray) -> Affordance3D:
+        return Affordance3D(
+            grasp=np.array([-0.04, 0.04, 0.04]),
+            function=None,
+            target=target,
+            pre_contact=None,
+            post_contact=None,
+            target_angle="downward",
+        )
+
+    far_on_the_floor = np.array([-0.03, -0.03, 0.02])  # 8.5 cm from the spot, along the yaw
+    assert judge_reply(reply, lifted(far_on_the_floor), truth, markset, K, T) == []
+    across = np.array([0.03, -0.03, 0.02])  # as far, but across the narrow side: off the floor
+    (problem,) = judge_reply(reply, lifted(across), truth, markset, K, T)
+    assert "target keypoint Q1" in problem

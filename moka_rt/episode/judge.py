@@ -47,6 +47,16 @@ def _has_unattached_marks(markset: msgs.MarkSet, unattached: str | None) -> bool
     return any(mark.label.startswith("Q") for mark in markset.marks)
 
 
+def _in_region(point: np.ndarray, region: tuple[float, ...]) -> bool:
+    """Whether ``point`` lies over the rectangle ``(x, y, yaw, half_x, half_y)`` (none: no)."""
+    if len(region) != 5:
+        return False
+    x, y, yaw, half_x, half_y = region
+    dx, dy = float(point[0]) - x, float(point[1]) - y
+    c, s = np.cos(yaw), np.sin(yaw)
+    return abs(c * dx + s * dy) <= half_x and abs(-s * dx + c * dy) <= half_y
+
+
 def judge_reply(
     reply: msgs.MotionReply,
     lifted: Affordance3D,
@@ -83,6 +93,8 @@ def judge_reply(
             problems.append(
                 f"{name} keypoint missing; the {truth.parts.get(name, name)} was expected"
             )
+            continue
+        if name == "target" and _in_region(chosen, truth.target_region):
             continue
         miss = float(np.linalg.norm((chosen - expected)[:2]))
         if miss > cfg.keypoint_tolerance:

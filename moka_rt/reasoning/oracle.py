@@ -335,6 +335,10 @@ class OracleBackend:
             function = nearest(truth.function, on_p)
         # No ground-truth target (pull the held plug out): no mark names one, and a VLM gives none.
         target = nearest(truth.target, on_q) if unattached and truth.target is not None else ""
+        if target and truth.target_region and on_q:
+            # Into a container: the mark inside it (an object's first mark is its centre, the
+            # deepest point of what is seen of it), not a wall mark that is nearer the spot.
+            target = on_q[0]
         # Lifting reads the tiles on the plane through its anchor: the target, else the point
         # that is moved (the function or grasp point), else the table.
         anchor = next(

@@ -95,6 +95,7 @@ def ground_truth(index: int, gt: GroundTruthAffordance) -> msgs.GroundTruth:
         grasp_yaw=None if gt.grasp_yaw is None else float(gt.grasp_yaw),
         release=bool(gt.release),
         parts=dict(gt.parts),
+        target_region=[float(v) for v in gt.target_region],
     )
 
 
@@ -112,4 +113,5 @@ def ground_truth_affordance(message: msgs.GroundTruth) -> GroundTruthAffordance:
         grasp_yaw=message.grasp_yaw,
         release=message.release,
         parts=dict(message.parts),
+        target_region=tuple(message.target_region),
     )

@@ -67,6 +67,9 @@ class GroundTruthAffordance:
     release: bool = True
     parts: dict[str, str] = field(default_factory=dict)
     """Site names of the ground-truth parts: keys ``grasp``, ``function``, ``target``."""
+    target_region: tuple[float, ...] = ()
+    """A put-down into a container: ``(x, y, yaw, half_x, half_y)`` of the floor area (world
+    metres, radians) where a target is as good as ``target``; () = only near ``target``."""
 
 
 @dataclass(frozen=True)

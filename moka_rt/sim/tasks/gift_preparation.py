@@ -210,7 +210,17 @@ class GiftPreparation(SceneTask):
             predicates.site_pos(data, f"{name}/bottom"),
             self._spot(model, data, index),
             {"grasp": grasp_part, "function": f"{name}/bottom", "target": "gift_box/inside"},
+            self._floor(data, index),
         )
+
+    def _floor(self, data: mujoco.MjData, index: int) -> tuple[float, ...]:
+        """The box floor where the object's centre may go and it lies inside: the inner
+        area less the object's half width on every side."""
+        centre = predicates.site_pos(data, "gift_box/inside")
+        margin = (CORE_RADIUS + 0.012, max(PERFUME_HALF[:2]))[index] + 0.005
+        half_x, half_y = (h / 2 - margin for h in BOX_INNER)
+        yaw = predicates.body_yaw(data, "gift_box")
+        return (float(centre[0]), float(centre[1]), yaw, half_x, half_y)
 
     def scripted_solution(
         self, model: mujoco.MjModel, data: mujoco.MjData, index: int

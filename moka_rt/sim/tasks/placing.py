@@ -37,8 +37,10 @@ def place_affordance(
     bottom: np.ndarray,
     surface: np.ndarray,
     parts: dict[str, str],
+    target_region: tuple[float, ...] = (),
 ) -> GroundTruthAffordance:
-    """Put the object grasped at ``grasp`` down with its ``bottom`` point just above ``surface``."""
+    """Put the object grasped at ``grasp`` down with its ``bottom`` point just above ``surface``
+    (anywhere in ``target_region``, a container's floor, is as good)."""
     target = motions.lifted(surface, PLACE_CLEARANCE)
     return GroundTruthAffordance(
         grasp=np.asarray(grasp, dtype=float),
@@ -50,6 +52,7 @@ def place_affordance(
         grasp_yaw=grasp_yaw,
         release=True,
         parts=parts,
+        target_region=target_region,
     )
 
 
