@@ -14,6 +14,7 @@ import asyncio
 import collections
 import time
 from dataclasses import dataclass
+from typing import Annotated
 
 import msgspec
 import numpy as np
@@ -34,7 +35,7 @@ PANDA_NEUTRAL = [0.0, -1.45, 0.0, -2.75, 0.0, 2.9, 0.7853981633974483]
 
 
 class ControllerConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    period_ms: int = 200
+    period_ms: Annotated[int, msgspec.Meta(gt=0)] = 200
     """Control period: 200 ms is the 5 Hz loop."""
     neutral_joints: list[float] = msgspec.field(default_factory=lambda: list(PANDA_NEUTRAL))
     """Joint pose that keeps the arm out of the top camera's view."""
@@ -42,7 +43,8 @@ class ControllerConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True)
     """Joint error (rad) at which the neutral pose counts as reached."""
     neutral_timeout_s: float = 15.0
     state_timeout_s: float = 0.5
-    """A robot state older than this stops the motion."""
+    """A robot state older than this stops a tracked motion (the neutral move, open loop in
+    joint space, waits for a fresh one until its deadline)."""
     max_velocity: list[float] = msgspec.field(default_factory=lambda: [0.25, 0.25, 0.25, 1.0])
     """Fingertip x, y, z (m/s) and yaw (rad/s) limits of the trajectories."""
     max_acceleration: list[float] = msgspec.field(default_factory=lambda: [1.0, 1.0, 1.0, 3.0])
@@ -61,6 +63,9 @@ class _Motion:
     joints: list[float] | None = None
     gripper: float = 0.08
     deadline_s: float = 0.0
+    settled_ticks: int = 0
+    """Consecutive ticks at the neutral pose with every joint slow (a swing through zero
+    speed is one tick, not rest)."""
 
 
 class ControllerActor(Actor[ControllerConfig]):
@@ -255,20 +260,24 @@ class ControllerActor(Actor[ControllerConfig]):
         if motion.kind == "neutral":
             error = np.abs(np.array(state.joint_positions) - np.array(motion.joints)).max()
             settled = max(map(abs, state.joint_velocities)) < 0.05
-            if error < self.config.neutral_tolerance and settled:
+            # A stale state ends nothing here: the joint target does not depend on it, so the
+            # move goes on until a fresh state shows it done or the deadline passes. (Ending it
+            # would leave the hold on the previous target and send the arm back there.)
+            fresh = self._age_s(state) <= self.config.state_timeout_s
+            at_rest = fresh and error < self.config.neutral_tolerance and settled
+            motion.settled_ticks = motion.settled_ticks + 1 if at_rest else 0
+            if motion.settled_ticks >= 2:
                 self.hold = self._joint_command(motion)
                 self._end(msgs.MotionResult(status="succeeded"))
                 return self._joint_command(motion)
-            if self._age_s(state) > self.config.state_timeout_s:
-                self._end(msgs.MotionResult(status="stale_state", reason="robot state is stale"))
-                return None
             if now_s > motion.deadline_s:
                 self._end(
                     msgs.MotionResult(
                         status="stalled",
                         reason=(
                             f"neutral pose not reached in {self.config.neutral_timeout_s:.0f} s "
-                            f"(joint error {error:.3f} rad)"
+                            f"(joint error {error:.3f} rad"
+                            + (")" if fresh else "; the robot state is stale)")
                         ),
                     )
                 )

@@ -17,7 +17,7 @@ from moka_rt.episode.record import (
     AttemptRecord,
     write_atomic,
 )
-from moka_rt.runtime import CallError, GoalError
+from moka_rt.runtime import CallError, GoalError, NoSuchActor
 
 
 class EpisodeAttempts(EpisodeStages):
@@ -44,6 +44,11 @@ class EpisodeAttempts(EpisodeStages):
             rec.outcome, rec.reason = exc.outcome, exc.reason
         except (CallError, GoalError, TimeoutError) as exc:
             rec.outcome, rec.reason = "execution_failure", f"{type(exc).__name__}: {exc}"
+            lost = isinstance(exc, NoSuchActor) or (
+                isinstance(exc, GoalError) and exc.status == "lost"
+            )
+            if lost:
+                await self._wait_back(exc.actor)
         timings["attempt_s"] = time.perf_counter() - t_start
         own = sum(timings.get(k, 0.0) for k in ("marks_s", "lifting_s", "grasp_s", "planning_s"))
         timings["runtime_s"] = own + timings.get("reasoning_overhead_s", 0.0)
@@ -55,6 +60,16 @@ class EpisodeAttempts(EpisodeStages):
             level=level,
             outcome=rec.outcome,
         )
+
+    async def _wait_back(self, actor: str) -> None:
+        """A peer that went away is restarted by its supervisor (``restart = "on-failure"``):
+        the next attempt waits for it, up to ``startup_timeout_s``, instead of failing at once
+        on its absence."""
+        self.ctx.event("peer", f"{actor} went away; waiting for it to come back", level="warning")
+        try:
+            await self.ctx.wait_for_actors([actor], timeout=self.cfg.startup_timeout_s)
+        except TimeoutError as exc:
+            self.ctx.log.warning("%s", exc)
 
     async def _attempt_stages(
         self,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from typing import Annotated
 
 import msgspec
 
@@ -31,7 +32,7 @@ class RecorderConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     width: int = 320
     height: int = 240
     """Stored frame size (frames are resized to it)."""
-    period_ms: int = 200
+    period_ms: Annotated[int, msgspec.Meta(gt=0)] = 200
     """Sampling period: the 5 Hz control period, also the dataset's fps."""
     keep_failed: bool = False
     codec: str = "libx264"

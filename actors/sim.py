@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import math
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Annotated, TypeVar
 
 import msgspec
 
@@ -21,17 +22,22 @@ from moka_rt.runtime import Actor, LockstepClock, LockstepDriver
 
 T = TypeVar("T")
 NS = 1_000_000_000
+KEPT_SEGMENTATIONS = 4
+"""Frames captured with their segmentation that ``sim/segment`` can still answer for."""
+Positive = Annotated[float, msgspec.Meta(gt=0)]
+PositiveInt = Annotated[int, msgspec.Meta(gt=0)]
 
 
 class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     task: str = "drawer_closing"
     seed: int = 0
-    state_hz: float = 50.0
+    state_hz: Positive = 50.0
     """Rate of ``robot/state`` (and of physics chunks between commands)."""
-    ik_hz: float = 250.0
+    ik_hz: Positive = 100.0
+    """Rate of the differential IK (100-500 Hz; 100 keeps the sim above 20x real time)."""
     watchdog_s: float = 0.5
     """A command older than this makes the arm hold still."""
-    control_period_ms: int = 200
+    control_period_ms: PositiveInt = 200
     """Lockstep: runtime time advances in steps of this (the controller's period)."""
     barrier_timeout_s: float = 2.0
     """Lockstep: advance anyway when no command for the period came within this (wall) time."""
@@ -40,8 +46,41 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     ``recorder/sampled``, that the period also waits for: until the key's newest stamp is at
     least the tick's. A key that did not acknowledge the previous tick is idle (a recorder
     between episodes) and is not waited for, so it never costs the barrier timeout per tick."""
-    width: int = 640
-    height: int = 480
+    width: PositiveInt = 640
+    height: PositiveInt = 480
+    robot: str = "builtin"
+    """``builtin`` (the primitive Panda) or ``menagerie`` (MuJoCo Menagerie's meshed Panda)."""
+    menagerie_path: str = ""
+    """Menagerie checkout for ``robot = "menagerie"``; empty: ``$MOKA_RT_MENAGERIE``."""
+
+
+_COMMAND_FIELDS = {
+    "pose": (("position", 3), ("quaternion", 4)),
+    "twist": (("linear", 3), ("angular", 3)),
+    "joints": (("joints", None),),
+}
+"""Mode -> the fields it uses and their lengths (None: one value per joint of the arm)."""
+
+
+def command_fault(cmd: msgs.RobotCommand, joints: int) -> str:
+    """What makes ``cmd`` unusable for an arm of ``joints`` joints, "" when nothing: an unknown
+    mode, a field of the wrong length, a number that is not finite, a zero quaternion. Such a
+    command never reaches the world (NaN targets would make the physics unstable)."""
+    fields = _COMMAND_FIELDS.get(cmd.mode)
+    if fields is None:
+        return f"unknown command mode {cmd.mode!r}; expected pose, twist or joints"
+    for name, size in fields:
+        values = getattr(cmd, name)
+        size = joints if size is None else size
+        if len(values) != size:
+            return f"a {cmd.mode} command needs {size} values in {name}, got {len(values)}"
+        if not all(math.isfinite(v) for v in values):
+            return f"{name} {values} has a value that is not finite"
+    if not math.isfinite(cmd.gripper):
+        return f"gripper {cmd.gripper} is not finite"
+    if cmd.mode == "pose" and math.fsum(v * v for v in cmd.quaternion) < 1e-12:
+        return "the quaternion is zero"
+    return ""
 
 
 class SimActor(Actor[SimConfig]):
@@ -59,16 +98,21 @@ class SimActor(Actor[SimConfig]):
                 ik_hz=cfg.ik_hz,
                 watchdog_s=cfg.watchdog_s,
                 render_size=(cfg.width, cfg.height),
+                robot=cfg.robot,
+                menagerie_path=cfg.menagerie_path or None,
             )
         )
         from moka_rt.sim import wire
 
         self.wire = wire
+        self._joints = await self._in_world(lambda: len(self.world.robot_state().q))
         self.commands = self.ctx.subscribe("robot/command", msgs.RobotCommand)
         self.acks = [self.ctx.subscribe(key, msgs.ClockTick) for key in cfg.lockstep_wait_for]
         self._applied_seq = -1
         self._seq = 0
         self._frame_seq = 0
+        self._segmented: dict[int, tuple[str, object]] = {}
+        """seq -> (camera, geom ids) of the last frames captured with their segmentation."""
         self._period_ns = cfg.control_period_ms * 1_000_000
         self.ctx.serve("capture", self.capture, msgs.CaptureRequest)
         self.ctx.serve("segment", self.segment, msgs.SegmentRequest)
@@ -91,16 +135,15 @@ class SimActor(Actor[SimConfig]):
         self._applied_seq, self._applied_stamp = cmd.seq, cmd.stamp_ns
         stamp_s = self.world.time - max(0, now_ns - cmd.stamp_ns) / NS
         try:
+            fault = command_fault(cmd, self._joints)
+            if fault:
+                raise ValueError(fault)
             if cmd.mode == "pose":
                 self.world.set_pose_command(cmd.position, cmd.quaternion, cmd.gripper, stamp_s)
             elif cmd.mode == "twist":
                 self.world.set_twist_command(cmd.linear, cmd.angular, cmd.gripper, stamp_s)
-            elif cmd.mode == "joints":
-                self.world.set_joint_command(cmd.joints, cmd.gripper, stamp_s)
             else:
-                raise ValueError(
-                    f"unknown command mode {cmd.mode!r}; expected pose, twist or joints"
-                )
+                self.world.set_joint_command(cmd.joints, cmd.gripper, stamp_s)
         except (ValueError, TypeError) as exc:
             self.ctx.count("bad_commands")
             self.log.warning("ignored robot/command seq %d: %s", cmd.seq, exc)
@@ -191,15 +234,34 @@ class SimActor(Actor[SimConfig]):
 
     async def capture(self, req: msgs.CaptureRequest) -> msgs.CameraFrame:
         stamp = self.ctx.clock.now_ns()
-        image = await self._in_world(lambda: self.world.render(req.camera))
+        if req.segmentation:
+            image, geoms = await self._in_world(
+                lambda: self.world.render_with_segmentation(req.camera)
+            )
+        else:
+            image = await self._in_world(lambda: self.world.render(req.camera))
         self._frame_seq += 1
+        if req.segmentation:
+            self._segmented[self._frame_seq] = (req.camera, geoms)
+            while len(self._segmented) > KEPT_SEGMENTATIONS:
+                del self._segmented[min(self._segmented)]
         frame = self.wire.camera_frame(image, req.camera, stamp, self._frame_seq)
         if req.publish:
-            self.ctx.publish(self.ctx.keys.camera(req.camera), frame)
+            self.ctx.publish(self.ctx.keys.camera(req.camera), frame, large=True)
         return frame
 
     async def segment(self, req: msgs.SegmentRequest) -> msgs.SegmentReply:
-        masks = await self._in_world(lambda: self.world.segment(req.camera, list(req.names)))
+        if req.frame_seq < 0:
+            masks = await self._in_world(lambda: self.world.segment(req.camera, list(req.names)))
+            return self.wire.object_masks(masks)
+        kept = self._segmented.get(req.frame_seq)
+        if kept is None or kept[0] != req.camera:
+            raise ValueError(
+                f"no segmentation kept of {req.camera!r} frame {req.frame_seq}; kept: "
+                f"{sorted(self._segmented)} (capture with segmentation=true, or frame_seq=-1)"
+            )
+        objects = self.world.objects
+        masks = await asyncio.to_thread(objects.masks, kept[1], list(req.names))
         return self.wire.object_masks(masks)
 
     async def truth(self, _req: msgs.Empty) -> msgs.Truth:
@@ -214,6 +276,7 @@ class SimActor(Actor[SimConfig]):
     async def reset(self, req: msgs.ResetRequest) -> msgs.TaskInfo:
         def do_reset() -> msgs.TaskInfo:
             self.world.reset(req.task or None, None if req.seed < 0 else req.seed)
+            self._segmented.clear()
             return self._task_info()
 
         info = await self._in_world(do_reset)

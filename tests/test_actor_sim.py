@@ -94,6 +94,38 @@ async def test_sim_serves_frames_masks_truth_and_tracks_commands(tmp_path):
                 assert "unicorn" in unknown.value.remote_message
                 assert "visible objects" in unknown.value.remote_message
 
+                # A frame captured with its segmentation: the masks of exactly that image.
+                kept = await ctx.call(
+                    "sim",
+                    "capture",
+                    msgs.CaptureRequest(segmentation=True, publish=False),
+                    msgs.CameraFrame,
+                )
+                same = await ctx.call(
+                    "sim",
+                    "segment",
+                    msgs.SegmentRequest(names=[target], frame_seq=kept.seq),
+                    msgs.SegmentReply,
+                )
+                kept_mask, now_mask = same.masks[0].mask.to_numpy() > 0, mask > 0
+                iou = (kept_mask & now_mask).sum() / (kept_mask | now_mask).sum()
+                assert iou > 0.95, f"the same object, the scene about at rest: IoU {iou:.3f}"
+                for _ in range(5):  # newer segmented frames push the old one out
+                    await ctx.call(
+                        "sim",
+                        "capture",
+                        msgs.CaptureRequest(segmentation=True, publish=False),
+                        msgs.CameraFrame,
+                    )
+                with pytest.raises(RemoteError) as gone:
+                    await ctx.call(
+                        "sim",
+                        "segment",
+                        msgs.SegmentRequest(names=[target], frame_seq=kept.seq),
+                        msgs.SegmentReply,
+                    )
+                assert f"frame {kept.seq}" in gone.value.remote_message
+
                 truth = await ctx.call("sim", "truth", msgs.Empty(), msgs.Truth)
                 assert truth.task == "drawer_closing" and truth.objects and truth.parts
                 check = await ctx.call("sim", "check", msgs.SubtaskIndex(index=0), msgs.CheckReply)

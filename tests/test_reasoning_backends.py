@@ -486,3 +486,15 @@ def test_config_errors() -> None:
         VLMConfig(oracle_wrong_keypoint_rate=1.5)
     assert VLMConfig(backend="anthropic").key_env == "ANTHROPIC_API_KEY"
     assert VLMConfig(backend="gemini").url == "https://generativelanguage.googleapis.com"
+
+
+async def test_added_latency_delays_every_answer(serve: Any) -> None:
+    server = serve(Reply(body=ok_body("openai")))
+    backend = make_backend(config("openai", server.url, added_latency_s=0.3))
+    started = time.monotonic()
+    reply = await backend.complete(request())
+    await backend.aclose()
+    assert server.seen[0].at - started >= 0.3
+    assert reply.latency_s >= 0.3 and reply.text == "The answer is P1."
+    with pytest.raises(ValueError, match="added_latency_s is -1"):
+        VLMConfig(added_latency_s=-1)

@@ -1,5 +1,6 @@
 """Differential IK through the world: pose tracking, speed limits, workspace clip."""
 
+import mink
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -66,6 +67,30 @@ def test_shaped_velocity_respects_speed_and_acceleration_limits(velocity, curren
     shaped = ik.shape_velocity(np.array(velocity), current, dt)
     assert np.all(np.abs(shaped) <= ik.velocity_limits + 1e-12)
     assert np.all(np.abs(shaped - current) <= ik.acceleration_limits * dt + 1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    fraction=st.lists(st.floats(0.0, 1.0), min_size=7, max_size=7),
+    target=st.tuples(st.floats(0.2, 0.8), st.floats(-0.4, 0.4), st.floats(0.42, 0.9)),
+    yaw=st.floats(-3.1, 3.1),
+)
+def test_the_box_qp_gives_mink_solve_iks_velocity(fraction, target, yaw):
+    """The QP handed to DAQP directly is mink.solve_ik's, limits included (near them too)."""
+    ik = _shared_ik()
+    low, high = panda.JOINT_LIMITS[:, 0], panda.JOINT_LIMITS[:, 1]
+    q = low + np.array(fraction) * (high - low)
+    ik.set_target(np.array(target), top_down_quat(yaw))
+    ours = ik.solve(q, 0.01)
+    ik.configuration.update(q)
+    reference = mink.solve_ik(
+        ik.configuration, list(ik.tasks), 0.01, "daqp", damping=ik.damping, limits=ik.limits
+    )
+    np.testing.assert_allclose(ours, reference, rtol=1e-9, atol=1e-9)
+
+
+def test_the_world_runs_the_ik_at_100_hz_by_default(world):
+    assert world.ik_period_s == pytest.approx(0.01)
 
 
 _IK: list[DifferentialIK] = []

@@ -104,6 +104,32 @@ def test_lockstep_runs_are_bitwise_identical():
     assert np.array_equal(runs[0], runs[1])
 
 
+class LatchingLiftBoxTask(LiftBoxTask):
+    """LiftBoxTask that watches every physics step (so the world steps one at a time)."""
+
+    def on_step(self, model, data):
+        self.steps = getattr(self, "steps", 0) + 1
+
+
+def test_stepping_between_ik_ticks_in_one_call_gives_the_same_physics():
+    """Without an on_step hook the world hands MuJoCo whole runs of steps between IK ticks;
+    with one it steps one at a time. Both, and chunks that end between IK ticks, give bitwise
+    the same state."""
+    latching = LatchingLiftBoxTask()
+    runs = []
+    for task, chunk in ((LiftBoxTask(), 0.2), (latching, 0.2), (LiftBoxTask(), 0.004)):
+        world = SimWorld(task, seed=1)
+        for tick in range(5):
+            world.set_pose_command([0.5, 0.03 * tick, 0.6], top_down_quat(0.0), 0.05, world.time)
+            for _ in range(round(0.2 / chunk)):
+                world.step(chunk)
+        runs.append((world.data.qpos.copy(), world.data.qvel.copy(), world.time))
+    for qpos, qvel, time in runs[1:]:
+        assert np.array_equal(qpos, runs[0][0]) and np.array_equal(qvel, runs[0][1])
+        assert time == runs[0][2]
+    assert latching.steps == round((0.3 + 1.0) / 0.002)  # settling, then 5 x 0.2 s
+
+
 def test_seed_changes_the_layout_and_reset_restores_it():
     world = SimWorld(LiftBoxTask(), seed=0)
     start = world.truth().objects["box"].pos

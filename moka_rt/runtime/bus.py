@@ -59,7 +59,10 @@ class Inbox:
     """A bounded, thread-safe buffer of received payloads with a drop count.
 
     Zenoh's thread calls :meth:`push`; the event loop awaits :meth:`get`. When full, the oldest
-    payload is dropped and counted (``maxlen=1`` is latest-wins).
+    payload is dropped and counted (``maxlen=1`` is latest-wins). Every payload received is
+    eventually taken, counted in :attr:`dropped` (pushed out when full) or in :attr:`skipped`
+    (passed over by :meth:`pop_latest`), or still buffered; a lock keeps the counts exact when
+    a push and a pop race.
     """
 
     def __init__(self, loop: asyncio.AbstractEventLoop, maxlen: int) -> None:
@@ -67,35 +70,37 @@ class Inbox:
             raise ValueError(f"queue size must be at least 1, got {maxlen}")
         self._loop = loop
         self._buf: collections.deque[bytes] = collections.deque(maxlen=maxlen)
+        self._lock = threading.Lock()
         self._event = asyncio.Event()
         self._waiting = False
         self.dropped = 0
+        self.skipped = 0
         self.received = 0
 
     def push(self, payload: bytes) -> None:
         """Called on zenoh's thread."""
-        if len(self._buf) == self._buf.maxlen:
-            self.dropped += 1
-        self._buf.append(payload)
-        self.received += 1
+        with self._lock:
+            if len(self._buf) == self._buf.maxlen:
+                self.dropped += 1
+            self._buf.append(payload)
+            self.received += 1
         if self._waiting:
             self._waiting = False
             self._loop.call_soon_threadsafe(self._event.set)
 
     def pop_nowait(self) -> bytes | None:
-        try:
-            return self._buf.popleft()
-        except IndexError:
-            return None
+        with self._lock:
+            return self._buf.popleft() if self._buf else None
 
     def pop_latest(self) -> bytes | None:
-        """The newest payload, discarding older ones (which are not counted as drops)."""
-        latest = None
-        while True:
-            try:
-                latest = self._buf.popleft()
-            except IndexError:
-                return latest
+        """The newest payload, discarding older ones (counted in :attr:`skipped`)."""
+        with self._lock:
+            if not self._buf:
+                return None
+            self.skipped += len(self._buf) - 1
+            latest = self._buf[-1]
+            self._buf.clear()
+            return latest
 
     async def wait(self) -> None:
         """Return once at least one payload is buffered."""
@@ -142,8 +147,16 @@ class Bus:
         if not self._closed:
             self.session.put(key, payload)
 
-    def put(self, key: str, payload: bytes) -> None:
-        """Put on a stream key; its publisher is declared on first use and kept."""
+    def put(self, key: str, payload: bytes, *, block_first: bool = False) -> None:
+        """Put on a stream key; its publisher is declared on first use and kept.
+
+        A stream's messages are dropped when the link's queue stays full (Zenoh's ``drop``
+        congestion control): a small message waits 1 ms, a fragmented one up to 50 ms. For
+        large messages (camera frames, megabytes) ``block_first`` waits until one is on its
+        way and drops the next ones while it is, so a frame published on a quiet stream
+        arrives, and a slow reader still never holds the publisher up for more than one.
+        The QoS is the one of the key's first put.
+        """
         if self._closed:
             return
         publisher = self._publishers.get(key)
@@ -152,7 +165,12 @@ class Bus:
             with self._lock:
                 publisher = self._publishers.get(key)
                 if publisher is None:
-                    publisher = self.session.declare_publisher(key)
+                    congestion = (
+                        zenoh.CongestionControl.BLOCK_FIRST
+                        if block_first
+                        else zenoh.CongestionControl.DROP
+                    )
+                    publisher = self.session.declare_publisher(key, congestion_control=congestion)
                     self._publishers[key] = publisher
         publisher.put(payload)
 

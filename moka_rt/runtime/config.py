@@ -22,6 +22,7 @@ from typing import Any, Literal
 import msgspec
 
 from moka_rt.runtime.errors import ConfigError
+from moka_rt.runtime.keys import Keys, check_name
 from moka_rt.runtime.security import SecurityConfig, SecurityConfigError, validate_security
 
 BUILTIN_ACTORS: dict[str, str] = {
@@ -125,6 +126,10 @@ def load_config(
         raw = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such config file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (TOML must be): {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     for override in overrides:
@@ -144,6 +149,10 @@ def validate_config(
 ) -> LoadedConfig:
     """Validate an already parsed config dict (see :func:`load_config`)."""
     runtime = _convert(raw.get("runtime", {}), RuntimeConfig, source, "runtime")
+    try:
+        Keys(runtime.namespace)
+    except ValueError as exc:
+        raise ConfigError(f"{source}: runtime.namespace: {exc}") from None
     groups_raw = raw.get("groups", {})
     if not isinstance(groups_raw, dict) or not groups_raw:
         raise ConfigError(f"{source}: [groups] must have at least one [groups.<name>] table")
@@ -154,6 +163,10 @@ def validate_config(
     owner: dict[str, str] = {}
     for gname, group in groups.items():
         for actor in group.actors:
+            try:
+                check_name("actor", actor)
+            except ValueError as exc:
+                raise ConfigError(f"{source}: groups.{gname}.actors: {exc}") from None
             if actor in owner:
                 raise ConfigError(
                     f"{source}: actor {actor!r} is in groups {owner[actor]!r} and {gname!r}; "
@@ -203,7 +216,8 @@ def import_actor_class(class_path: str, *, source: str = "", where: str = "") ->
 
     prefix = f"{source}: {where}: " if source else ""
     module_name, _, attr = class_path.partition(":")
-    if not module_name or not attr:
+    dotted = module_name.split(".")
+    if not all(part.isidentifier() for part in dotted) or not attr.isidentifier():
         raise ConfigError(f"{prefix}actor class {class_path!r} must look like 'module:Class'")
     if os.getcwd() not in sys.path:
         # Like `python -m`: user actors in the working directory are importable.

@@ -15,7 +15,7 @@ import os
 import socket
 import time
 from collections.abc import Awaitable, Callable
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import msgspec
 import zenoh
@@ -23,7 +23,13 @@ import zenoh
 from moka_rt import msgs
 from moka_rt.runtime.bus import Bus, Inbox
 from moka_rt.runtime.clock import Clock
-from moka_rt.runtime.errors import BadReply, CallTimeout, NoSuchActor, RemoteError
+from moka_rt.runtime.errors import (
+    UNDECODABLE,
+    BadReply,
+    CallTimeout,
+    NoSuchActor,
+    RemoteError,
+)
 from moka_rt.runtime.goals import GoalContext, GoalHandle, GoalServer, new_goal_id
 from moka_rt.runtime.keys import Keys, check_name
 from moka_rt.runtime.subscription import Subscription
@@ -33,6 +39,17 @@ R = TypeVar("R")
 P = TypeVar("P")
 
 RequestHandler = Callable[[Any], Awaitable[Any]]
+
+
+class ServedMethod(NamedTuple):
+    """A method an actor serves on ``<ns>/rpc/<actor>/<method>``."""
+
+    name: str
+    key: str
+    request_type: type
+    """What the request decodes as (for a goal: the payload of its :class:`msgs.GoalRequest`)."""
+    goal: bool
+
 
 LEVELS = {
     "debug": logging.DEBUG,
@@ -98,9 +115,10 @@ class ActorContext:
 
     # -- publish / subscribe -------------------------------------------------------------------
 
-    def publish(self, key: str, message: Any) -> None:
-        """Encode ``message`` and put it on ``key`` (relative keys are under the namespace)."""
-        self.bus.put(self.keys.absolute(key), msgs.encode(message))
+    def publish(self, key: str, message: Any, *, large: bool = False) -> None:
+        """Encode ``message`` and put it on ``key`` (relative keys are under the namespace).
+        ``large`` (camera frames): at least one of a burst arrives, see :meth:`Bus.put`."""
+        self.bus.put(self.keys.absolute(key), msgs.encode(message), block_first=large)
 
     def next_seq(self, stream: str) -> int:
         """A per-stream sequence number for the ``seq`` field of stream messages."""
@@ -118,6 +136,18 @@ class ActorContext:
         self._undeclare.append(zsub.undeclare)
         self._subscriptions.append(sub)
         return sub
+
+    @property
+    def subscriptions(self) -> tuple[Subscription[Any], ...]:
+        """The actor's subscriptions (key, message type, counters), in the order made."""
+        return tuple(self._subscriptions)
+
+    def served_methods(self) -> list[ServedMethod]:
+        """Every method the actor serves, the runtime's own (``_info``, ``_cancel``, ...) too."""
+        return [
+            ServedMethod(name, self.keys.rpc(self.name, name), request_type, goal)
+            for name, (_handler, request_type, goal) in sorted(self._methods.items())
+        ]
 
     def _bad_payload(self, key: str, exc: Exception) -> None:
         self.count("decode_errors")
@@ -186,6 +216,7 @@ class ActorContext:
         try:
             entry = self._methods.get(method)
             if entry is None:
+                self.count("unknown_methods")
                 available = ", ".join(sorted(m for m in self._methods if not m.startswith("_")))
                 self._reply_err(
                     query,
@@ -201,7 +232,7 @@ class ActorContext:
                     request = msgs.decode(start.payload, request_type)
                 else:
                     request = msgs.decode(payload, request_type)
-            except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+            except UNDECODABLE as exc:
                 self.count("bad_requests")
                 self._reply_err(
                     query,
@@ -237,7 +268,7 @@ class ActorContext:
         payload = await self._request(actor, method, msgs.encode(request), timeout)
         try:
             return msgs.decode(payload, reply_type)
-        except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        except UNDECODABLE as exc:
             raise BadReply(actor, method, f"reply is not a {reply_type.__name__}: {exc}") from None
 
     async def _request(self, actor: str, method: str, payload: bytes, timeout: float) -> bytes:
@@ -261,7 +292,7 @@ class ActorContext:
         if not reply.ok:
             try:
                 err = msgs.decode(reply.payload, msgs.RpcError)
-            except (msgspec.DecodeError, msgspec.ValidationError):
+            except UNDECODABLE:
                 err = msgs.RpcError(
                     type="ZenohError", message=reply.payload.decode(errors="replace")
                 )
@@ -342,6 +373,9 @@ class ActorContext:
             values[f"sub.{tag}.dropped"] = sub.dropped
             values[f"sub.{tag}.depth"] = sub.depth
             values[f"sub.{tag}.decode_errors"] = sub.decode_errors
+            values[f"sub.{tag}.received"] = sub.received
+            values[f"sub.{tag}.delivered"] = sub.delivered
+            values[f"sub.{tag}.superseded"] = sub.superseded
         return values
 
     def publish_metrics(self) -> None:

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import msgspec
+
+UNDECODABLE = (msgspec.DecodeError, msgspec.ValidationError, RecursionError)
+"""What decoding a bad payload raises: msgspec's errors, and RecursionError for nesting deeper
+than the interpreter's recursion limit (a 3 KB payload of nested arrays does it)."""
+
 
 class RuntimeKernelError(Exception):
     """Base of every error raised by the runtime kernel."""

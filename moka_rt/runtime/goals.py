@@ -11,10 +11,8 @@ import uuid
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
-import msgspec
-
 from moka_rt import msgs
-from moka_rt.runtime.errors import GoalError
+from moka_rt.runtime.errors import UNDECODABLE, GoalError
 
 if TYPE_CHECKING:
     from moka_rt.runtime.context import ActorContext
@@ -138,7 +136,7 @@ class GoalHandle(Generic[P, R]):
     def _on_update(self, _key: str, payload: bytes) -> None:
         try:
             update = msgs.decode(payload, msgs.GoalUpdate)
-        except (msgspec.DecodeError, msgspec.ValidationError):
+        except UNDECODABLE:
             self._ctx.count("decode_errors")
             return
         if update.status == "progress":
@@ -146,7 +144,7 @@ class GoalHandle(Generic[P, R]):
                 return
             try:
                 message = msgs.decode(update.payload, self._progress_type)
-            except (msgspec.DecodeError, msgspec.ValidationError):
+            except UNDECODABLE:
                 self._ctx.count("decode_errors")
                 return
             self.latest_progress = message

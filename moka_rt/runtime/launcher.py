@@ -18,14 +18,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import msgspec
 import zenoh
 
 from moka_rt import msgs
 from moka_rt.runtime.bus import Bus, zenoh_config
 from moka_rt.runtime.config import GroupConfig, LoadedConfig
 from moka_rt.runtime.console import Console
-from moka_rt.runtime.errors import ConfigError
+from moka_rt.runtime.errors import UNDECODABLE, ConfigError
 from moka_rt.runtime.group import PARENT_ENV
 from moka_rt.runtime.keys import Keys
 from moka_rt.runtime.security import (
@@ -308,7 +307,7 @@ class Launcher:
     def _on_event(self, _key: str, payload: bytes) -> None:
         try:
             event = msgs.decode(payload, msgs.Event)
-        except (msgspec.DecodeError, msgspec.ValidationError):
+        except UNDECODABLE:
             return
         self.console.event(event)
         if event.kind == "job_done" and event.actor == self.loaded.runtime.job:

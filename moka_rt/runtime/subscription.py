@@ -6,10 +6,9 @@ import asyncio
 from collections.abc import AsyncIterator, Callable
 from typing import Generic, TypeVar
 
-import msgspec
-
 from moka_rt import msgs
 from moka_rt.runtime.bus import Inbox
+from moka_rt.runtime.errors import UNDECODABLE
 
 T = TypeVar("T")
 
@@ -20,7 +19,8 @@ class Subscription(Generic[T]):
     ``queue == 1`` is latest-wins: :meth:`latest` gives the newest message without waiting.
     A larger ``queue`` keeps up to that many undelivered messages in order and counts the ones
     dropped when it overflows (:attr:`dropped`). Payloads that do not decode are dropped, counted
-    (:attr:`decode_errors`) and reported once through ``on_bad_payload``.
+    (:attr:`decode_errors`) and reported once through ``on_bad_payload``. Every payload received
+    is accounted for: ``received == delivered + decode_errors + superseded + dropped + depth``.
     """
 
     def __init__(
@@ -37,12 +37,20 @@ class Subscription(Generic[T]):
         self._on_bad = on_bad_payload
         self._last: T | None = None
         self.decode_errors = 0
+        self.delivered = 0
+        """Payloads decoded and handed to the actor."""
         self.undeclare: Callable[[], None] = lambda: None
 
     @property
     def dropped(self) -> int:
         """Messages lost because the queue was full."""
         return self._inbox.dropped if self._inbox.maxlen > 1 else 0
+
+    @property
+    def superseded(self) -> int:
+        """Payloads passed over, never decoded, because a newer one had arrived (latest-wins)."""
+        replaced = self._inbox.dropped if self._inbox.maxlen == 1 else 0
+        return replaced + self._inbox.skipped
 
     @property
     def received(self) -> int:
@@ -55,11 +63,13 @@ class Subscription(Generic[T]):
 
     def _decode(self, payload: bytes) -> T | None:
         try:
-            return self._decoder.decode(payload)
-        except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+            message = self._decoder.decode(payload)
+        except UNDECODABLE as exc:
             self.decode_errors += 1
             self._on_bad(self.key, exc)
             return None
+        self.delivered += 1
+        return message
 
     def latest(self) -> T | None:
         """The newest message received so far (None before the first), without waiting."""

@@ -104,7 +104,7 @@ async def echo(
                 k, payload = await queue.get()
                 try:
                     value = summarise(msgspec.msgpack.decode(payload))
-                except msgspec.DecodeError:
+                except (msgspec.DecodeError, RecursionError):
                     value = {"undecodable": f"<{len(payload)} bytes>"}
                 out.write(json.dumps({"key": k, "msg": value}, default=str) + "\n")
                 out.flush()

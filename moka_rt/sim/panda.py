@@ -104,10 +104,39 @@ def joint_offset(index: int) -> np.ndarray:
     return np.array([a, -d * math.sin(alpha), d * math.cos(alpha)])
 
 
-def _robot_geom(body: mujoco.MjsBody, **attributes: object) -> mujoco.MjsGeom:
-    geom = body.add_geom(**attributes)
+def configure_robot_geom(geom: mujoco.MjsGeom) -> None:
+    """Make ``geom`` a robot geom: it collides with the scene, never with the robot itself."""
     geom.contype = _ROBOT_CONTYPE
     geom.conaffinity = _ROBOT_CONAFFINITY
+
+
+def configure_pad(geom: mujoco.MjsGeom) -> None:
+    """Make ``geom`` a finger pad: high friction that wins over the object's, stiff contact."""
+    configure_robot_geom(geom)
+    geom.condim = 4
+    geom.friction = PAD_FRICTION
+    geom.priority = 1
+    geom.solref = PAD_SOLREF
+    geom.solimp = PAD_SOLIMP
+
+
+def configure_arm_joint(joint: mujoco.MjsJoint, index: int) -> None:
+    """Armature, damping and the torque limit of arm joint ``index`` (0-based)."""
+    joint.armature = 0.1
+    joint.damping = [1.0, 0.0, 0.0]
+    joint.actfrclimited = True
+    joint.actfrcrange = [-TORQUE_LIMITS[index], TORQUE_LIMITS[index]]
+
+
+def configure_finger_joint(joint: mujoco.MjsJoint) -> None:
+    """Armature and damping of a finger's slide joint."""
+    joint.armature = 0.05
+    joint.damping = [2.0, 0.0, 0.0]
+
+
+def _robot_geom(body: mujoco.MjsBody, **attributes: object) -> mujoco.MjsGeom:
+    geom = body.add_geom(**attributes)
+    configure_robot_geom(geom)
     return geom
 
 
@@ -145,14 +174,20 @@ def _add_hand(flange: mujoco.MjsBody, spec: mujoco.MjSpec, gripper: bool) -> Non
         pos=[0, 0, 0.03],
         rgba=_WHITE,
     )
+    add_hand_frames(hand)
+    if gripper:
+        _add_fingers(hand)
+        add_gripper_drive(spec)
+
+
+def add_hand_frames(hand: mujoco.MjsBody) -> None:
+    """The fingertip-centre site ``ee`` and the ``wrist`` camera, in the hand's frame."""
     hand.add_site(name=EE_SITE, pos=[0, 0, TCP_Z], size=[0.005, 0, 0], rgba=[1, 0, 0, 0.5])
     # Looks along the fingers (MuJoCo cameras look down their -z): turned by pi about x.
     hand.add_camera(name=WRIST_CAMERA, pos=[0.06, 0, 0.02], quat=rot_x_quat(math.pi), fovy=70.0)
-    if gripper:
-        _add_fingers(hand, spec)
 
 
-def _add_fingers(hand: mujoco.MjsBody, spec: mujoco.MjSpec) -> None:
+def _add_fingers(hand: mujoco.MjsBody) -> None:
     for side, (joint_name, sign) in enumerate(zip(FINGER_JOINT_NAMES, (1.0, -1.0), strict=True)):
         finger = hand.add_body(name=("panda_leftfinger", "panda_rightfinger")[side])
         finger.pos = [0, 0, 0.0584]
@@ -167,8 +202,7 @@ def _add_fingers(hand: mujoco.MjsBody, spec: mujoco.MjSpec) -> None:
             axis=[0, sign, 0],
             range=[0, MAX_GRIPPER_WIDTH / 2],
         )
-        joint.armature = 0.05
-        joint.damping = [2.0, 0.0, 0.0]
+        configure_finger_joint(joint)
         _robot_geom(
             finger,
             name=f"{finger.name}_body",
@@ -177,19 +211,18 @@ def _add_fingers(hand: mujoco.MjsBody, spec: mujoco.MjSpec) -> None:
             pos=[0, sign * 0.015, 0.027],
             rgba=_DARK,
         )
-        pad = _robot_geom(
-            finger,
+        pad = finger.add_geom(
             name=f"{finger.name}_pad",
             type=mujoco.mjtGeom.mjGEOM_BOX,
             size=[0.009, 0.004, 0.009],
             pos=[0, sign * 0.004, TCP_Z - 0.0584],
             rgba=_DARK,
         )
-        pad.condim = 4
-        pad.friction = PAD_FRICTION
-        pad.priority = 1
-        pad.solref = PAD_SOLREF
-        pad.solimp = PAD_SOLIMP
+        configure_pad(pad)
+
+
+def add_gripper_drive(spec: mujoco.MjSpec) -> None:
+    """Couple the finger joints and drive their sum (the opening width) with ``panda_gripper``."""
     coupling = spec.add_equality(
         type=mujoco.mjtEq.mjEQ_JOINT, name1=FINGER_JOINT_NAMES[1], name2=FINGER_JOINT_NAMES[0]
     )
@@ -249,29 +282,28 @@ def add_panda(
             axis=[0, 0, 1],
             range=list(JOINT_LIMITS[index] * angle_unit),
         )
-        joint.armature = 0.1
-        joint.damping = [1.0, 0.0, 0.0]
-        joint.actfrclimited = True
-        joint.actfrcrange = [-TORQUE_LIMITS[index], TORQUE_LIMITS[index]]
+        configure_arm_joint(joint, index)
         _add_link_geoms(link, index)
-        if actuators:
-            stiffness = spec.add_actuator(
-                name=f"{JOINT_NAMES[index]}_pos",
-                target=JOINT_NAMES[index],
-                trntype=mujoco.mjtTrn.mjTRN_JOINT,
-            )
-            stiffness.set_to_position(kp=_KP[index])
-            stiffness.ctrlrange = list(JOINT_LIMITS[index])
-            stiffness.ctrllimited = True
-            damping = spec.add_actuator(
-                name=f"{JOINT_NAMES[index]}_vel",
-                target=JOINT_NAMES[index],
-                trntype=mujoco.mjtTrn.mjTRN_JOINT,
-            )
-            damping.set_to_velocity(kv=_KV[index])
         parent = link
+    if actuators:
+        add_arm_actuators(spec)
     _add_hand(parent, spec, gripper)
     return base
+
+
+def add_arm_actuators(spec: mujoco.MjSpec) -> None:
+    """Per arm joint a position actuator ``<joint>_pos`` and a velocity one ``<joint>_vel``."""
+    for index, name in enumerate(JOINT_NAMES):
+        stiffness = spec.add_actuator(
+            name=f"{name}_pos", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
+        )
+        stiffness.set_to_position(kp=_KP[index])
+        stiffness.ctrlrange = list(JOINT_LIMITS[index])
+        stiffness.ctrllimited = True
+        damping = spec.add_actuator(
+            name=f"{name}_vel", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
+        )
+        damping.set_to_velocity(kv=_KV[index])
 
 
 def dh_forward_kinematics(q: np.ndarray) -> np.ndarray:

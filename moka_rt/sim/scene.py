@@ -11,6 +11,7 @@ task adds is one named object.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -59,6 +60,10 @@ def _set_options(spec: mujoco.MjSpec, render_size: tuple[int, int]) -> None:
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10.0
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # Objects at rest sleep (MuJoCo skips them) until an awake body touches them; the
+    # actuated arm never sleeps. Most of a scene rests most of the time: the task scenes'
+    # bare physics ran 1.2-4.6x faster with it, and the evaluation's outcomes did not change.
+    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
     spec.visual.global_.offwidth, spec.visual.global_.offheight = render_size
     spec.visual.quality.offsamples = 0
     spec.visual.quality.shadowsize = 0
@@ -142,15 +147,22 @@ def _add_cameras(spec: mujoco.MjSpec) -> None:
 
 
 def build_scene(
-    task: Task | None, rng: np.random.Generator, render_size: tuple[int, int] = (640, 480)
+    task: Task | None,
+    rng: np.random.Generator,
+    render_size: tuple[int, int] = (640, 480),
+    add_robot: Callable[[mujoco.MjSpec, tuple[float, float, float]], object] = panda.add_panda,
 ) -> SceneSpec:
-    """The spec of the table scene with ``task``'s objects (an empty table when ``None``)."""
+    """The spec of the table scene with ``task``'s objects (an empty table when ``None``).
+
+    ``add_robot`` puts the Panda at the base position: the built-in one by default, or e.g.
+    :func:`moka_rt.sim.menagerie.robot_adder`'s Menagerie Panda.
+    """
     spec = mujoco.MjSpec()
     spec.modelname = task.name if task is not None else "empty_table"
     spec.compiler.degree = False
     _set_options(spec, render_size)
     _add_furniture(spec)
-    panda.add_panda(spec, ROBOT_BASE)
+    add_robot(spec, ROBOT_BASE)
     _add_cameras(spec)
     before = {body.name for body in spec.worldbody.bodies}
     if task is not None:

@@ -4,7 +4,9 @@
 :meth:`SimWorld.step`. Commands go through :meth:`set_pose_command`, :meth:`set_twist_command`
 or :meth:`set_joint_command`; an :class:`~moka_rt.sim.control.ArmController` turns them into
 joint targets at ``ik_hz`` and holds the arm when the newest command is older than
-``watchdog_s``. Camera conventions are in :mod:`moka_rt.sim.cameras`.
+``watchdog_s``. Camera conventions are in :mod:`moka_rt.sim.cameras`. The robot is the
+built-in primitive Panda, or with ``robot="menagerie"`` the MuJoCo Menagerie's meshed one from a
+local checkout (:mod:`moka_rt.sim.menagerie`).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from moka_rt.sim import gl, panda, scene
+from moka_rt.sim import gl, menagerie, panda, scene
 from moka_rt.sim.cameras import CameraImage, CameraRenderer
 from moka_rt.sim.control import ArmController, Command, WorkspaceBox
 from moka_rt.sim.errors import UnknownTaskError
@@ -63,13 +65,17 @@ class SimWorld:
         task: str | Task | None = None,
         seed: int = 0,
         *,
-        ik_hz: float = 250.0,
+        ik_hz: float = 100.0,
         watchdog_s: float = 0.5,
         pose_blend_s: float = 0.2,
         workspace: WorkspaceBox = DEFAULT_WORKSPACE,
         render_size: tuple[int, int] = (640, 480),
         settle_s: float = 0.3,
+        robot: str = "builtin",
+        menagerie_path: str | None = None,
     ) -> None:
+        self._add_robot = menagerie.robot_adder(robot, menagerie_path)
+        self.robot = robot
         self.render_size = render_size
         self.settle_s = settle_s
         ik = DifferentialIK(scene.ROBOT_BASE)
@@ -88,7 +94,9 @@ class SimWorld:
     # -- building and resetting ------------------------------------------------------------
 
     def _build(self, task: Task | None, seed: int) -> None:
-        built = scene.build_scene(task, np.random.default_rng(seed), self.render_size)
+        built = scene.build_scene(
+            task, np.random.default_rng(seed), self.render_size, self._add_robot
+        )
         self.task, self.seed, self.table = task, seed, built.table
         self.model = built.spec.compile()
         self.data = mujoco.MjData(self.model)
@@ -161,16 +169,29 @@ class SimWorld:
     def timestep(self) -> float:
         return float(self.model.opt.timestep)
 
+    @property
+    def ik_period_s(self) -> float:
+        """Time between two IK ticks: ``1 / ik_hz`` rounded to whole physics steps."""
+        return self._ik_every * self.timestep
+
     def step(self, duration_s: float) -> None:
         """Advance physics by ``duration_s`` (rounded to whole timesteps), ticking the IK."""
-        for _ in range(round(duration_s / self.model.opt.timestep)):
-            if self._steps % self._ik_every == 0:
+        remaining = round(duration_s / self.model.opt.timestep)
+        while remaining > 0:
+            phase = self._steps % self._ik_every
+            if phase == 0:
                 self.controller.tick(self.time, self._ik_every * self.model.opt.timestep)
                 self._apply_controls()
-            mujoco.mj_step(self.model, self.data)
-            self._steps += 1
-            if self._on_step is not None:
+            if self._on_step is None:
+                # Up to the next IK tick in one call: the same steps without a Python loop.
+                count = min(remaining, self._ik_every - phase)
+                mujoco.mj_step(self.model, self.data, count)
+            else:
+                count = 1
+                mujoco.mj_step(self.model, self.data)
                 self._on_step(self.model, self.data)
+            self._steps += count
+            remaining -= count
 
     def _apply_controls(self) -> None:
         self.data.ctrl[self._pos_act] = self.controller.q_target

@@ -54,6 +54,9 @@ class VLMConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_fields
     """"" or a recorded file to answer from (with ``backend = "replay"``)."""
     budget_calls: int = 40
     """Calls allowed per episode; 0 = unlimited."""
+    added_latency_s: float = 0.0
+    """Seconds every answer waits before it is asked (any backend): the oracle as slow as a
+    real VLM, for runs and fault tests that need the reasoning busy for a while."""
     oracle_wrong_keypoint_rate: float = 0.0
     oracle_wrong_tile_rate: float = 0.0
     oracle_wrong_order_rate: float = 0.0
@@ -79,7 +82,13 @@ class VLMConfig(msgspec.Struct, kw_only=True, frozen=True, forbid_unknown_fields
         for name in ("timeout_s", "max_tokens", "max_concurrency"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} is {getattr(self, name)}; expected a positive number")
-        for name in ("max_retries", "budget_calls", "backoff_base_s", "backoff_max_s"):
+        for name in (
+            "max_retries",
+            "budget_calls",
+            "backoff_base_s",
+            "backoff_max_s",
+            "added_latency_s",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} is {getattr(self, name)}; expected 0 or more")
         if self.backend == "replay" and not self.replay:

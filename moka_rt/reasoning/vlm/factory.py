@@ -8,6 +8,7 @@ from moka_rt.reasoning.vlm.base import VLMBackend
 from moka_rt.reasoning.vlm.budget import BudgetedBackend
 from moka_rt.reasoning.vlm.config import VLMConfig
 from moka_rt.reasoning.vlm.gemini import GeminiBackend
+from moka_rt.reasoning.vlm.latency import DelayedBackend
 from moka_rt.reasoning.vlm.openai import OpenAIBackend
 from moka_rt.reasoning.vlm.record import RecordingBackend
 from moka_rt.reasoning.vlm.replay import ReplayBackend
@@ -27,6 +28,8 @@ def make_backend(config: VLMConfig, oracle: ContextProvider | None = None) -> Bu
         inner = GeminiBackend(config)
     else:
         inner = ReplayBackend(config.replay)
+    if config.added_latency_s:
+        inner = DelayedBackend(inner, config.added_latency_s)
     if config.record:
         inner = RecordingBackend(inner, config.record)
     return BudgetedBackend(inner, config.budget_calls)
