@@ -85,6 +85,8 @@ class ControllerActor(Actor[ControllerConfig]):
         self.motion: _Motion | None = None
         self._ticked = asyncio.Event()
         self.hold: msgs.RobotCommand | None = None
+        self._state_was_stale = False
+        """No fresh robot state since the hold was set: re-anchor it on the next fresh one."""
         self.seq = 0
         self.ticks = 0
         self.missed = 0
@@ -246,6 +248,7 @@ class ControllerActor(Actor[ControllerConfig]):
         command: msgs.RobotCommand | None = None
         if motion is not None and state is not None:
             command = self._step_motion(motion, state, now_ns)
+            self._state_was_stale = False  # the motion's own target is the one to hold
         if command is None:
             command = self._hold_command(state)
         if command is not None:
@@ -316,7 +319,16 @@ class ControllerActor(Actor[ControllerConfig]):
         )
 
     def _hold_command(self, state: msgs.RobotState | None) -> msgs.RobotCommand | None:
-        """Repeat the last target; before any, hold the measured pose."""
+        """Repeat the last target; before any, hold the measured pose. After the robot state
+        was stale (a cut link, a robot that stopped on its own watchdog), hold where the arm
+        is now: the old target may be centimetres away, and nothing asked to go there."""
+        fresh = state is not None and self._age_s(state) <= self.config.state_timeout_s
+        if not fresh:
+            self._state_was_stale = True
+        elif self._state_was_stale and self.hold is not None:
+            self._state_was_stale = False
+            self.hold = self._here(state, self.hold.gripper)
+            self.ctx.event("motion", "robot state fresh again: holding where the arm is")
         if self.hold is None:
             if state is None:
                 return None

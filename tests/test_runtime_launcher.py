@@ -187,8 +187,9 @@ def test_remote_group_is_filled_in_by_attach(tmp_path):
     with spawn(moka_rt("run", str(cfg))) as launcher:
         time.sleep(1.0)
         assert launcher.poll() is None, "run must wait for the remote group"
-        with spawn(moka_rt("attach", str(cfg), "--group", "far", "--connect",
-                           f"tcp/127.0.0.1:{port}")) as attached:
+        with spawn(
+            moka_rt("attach", str(cfg), "--group", "far", "--connect", f"tcp/127.0.0.1:{port}")
+        ) as attached:
             launcher.wait(timeout=60)
             output = launcher.stdout.read()
             assert launcher.returncode == 0, output
@@ -203,8 +204,9 @@ def test_missing_remote_group_times_out_naming_what_is_missing(tmp_path):
     port = free_port()
     cfg = write_config(tmp_path / "r.toml", REMOTE.format(ns=f"m{port}", port=port, timeout=3))
     started = time.monotonic()
-    run = subprocess.run(moka_rt("run", str(cfg)), capture_output=True, text=True, timeout=60,
-                         cwd=REPO)
+    run = subprocess.run(
+        moka_rt("run", str(cfg)), capture_output=True, text=True, timeout=60, cwd=REPO
+    )
     assert run.returncode == 1
     assert time.monotonic() - started < 20
     assert "actors not running after 3 s: echo (group far)" in run.stdout

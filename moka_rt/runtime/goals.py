@@ -12,7 +12,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 from moka_rt import msgs
-from moka_rt.runtime.errors import UNDECODABLE, GoalError
+from moka_rt.runtime.errors import UNDECODABLE, CallError, GoalError
 
 if TYPE_CHECKING:
     from moka_rt.runtime.context import ActorContext
@@ -22,6 +22,8 @@ R = TypeVar("R")
 log = logging.getLogger(__name__)
 
 TERMINAL = ("succeeded", "failed", "cancelled", "lost")
+STATUS_POLL_S = 1.0
+"""Seconds between a waiting caller's status requests (see :meth:`GoalHandle.result`)."""
 
 
 def new_goal_id() -> str:
@@ -192,18 +194,63 @@ class GoalHandle(Generic[P, R]):
                 return
 
     async def result(self, timeout: float | None = None) -> R | None:
-        """Wait for the end; the result on success, else :class:`GoalError`."""
-        try:
-            update = await asyncio.wait_for(asyncio.shield(self._final), timeout)
-        except TimeoutError:
-            raise GoalError(
-                self.actor, self.method, "timeout", f"no result within {timeout:.1f} s"
-            ) from None
+        """Wait for the end; the result on success, else :class:`GoalError`.
+
+        While waiting it asks the actor for the goal's status every :data:`STATUS_POLL_S`: an
+        end whose update was lost (a link cut at that moment) is still seen, and a goal the
+        actor no longer knows (it restarted), or an actor that is gone, ends it as ``lost``.
+        """
+        loop = asyncio.get_running_loop()
+        deadline = None if timeout is None else loop.time() + timeout
+        while not self._final.done():
+            wait = STATUS_POLL_S if deadline is None else min(STATUS_POLL_S, deadline - loop.time())
+            if wait <= 0:
+                raise GoalError(
+                    self.actor, self.method, "timeout", f"no result within {timeout:.1f} s"
+                )
+            try:
+                await asyncio.wait_for(asyncio.shield(self._final), wait)
+            except TimeoutError:
+                await self._poll_status()
+        update = self._final.result()
         if update.status != "succeeded":
             raise GoalError(self.actor, self.method, update.status, update.message)
         if self._result_type is None or not update.payload:
             return None
         return msgs.decode(update.payload, self._result_type)
+
+    async def _poll_status(self) -> None:
+        from moka_rt.runtime.errors import CallTimeout, NoSuchActor
+
+        try:
+            status = await self._ctx.call(
+                self.actor,
+                "_goal_status",
+                msgs.GoalCancel(goal_id=self.goal_id),
+                msgs.GoalUpdate,
+                timeout=STATUS_POLL_S,
+            )
+        except CallTimeout:
+            return  # busy or a slow link: keep waiting
+        except NoSuchActor:
+            status = msgs.GoalUpdate(
+                goal_id=self.goal_id,
+                seq=0,
+                status="lost",
+                message=f"actor {self.actor!r} went away while the goal ran",
+            )
+        except CallError as exc:
+            log.debug("goal status of %s/%s: %s", self.actor, self.method, exc)
+            return
+        if status.status == "unknown":
+            status = msgs.GoalUpdate(
+                goal_id=self.goal_id,
+                seq=0,
+                status="lost",
+                message=f"actor {self.actor!r} no longer knows the goal (it restarted)",
+            )
+        if status.status in TERMINAL:
+            self._finish(status)
 
     async def cancel(self, timeout: float = 5.0) -> None:
         """Ask the actor to cancel and wait until the goal has ended."""
