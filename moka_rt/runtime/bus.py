@@ -44,7 +44,10 @@ def zenoh_config(
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
     conf.insert_json5("scouting/gossip/enabled", json.dumps(True))
-    conf.insert_json5("transport/link/tx/lease", json.dumps(lease_ms))
+    # ``lease_ms`` is the promise: a silent peer is declared gone within it. Zenoh notices an
+    # expired lease up to a keep-alive period late, so its own lease is shorter by that much.
+    transport_lease = max(1, round(lease_ms * (1.0 - 1.0 / max(keep_alive, 2))))
+    conf.insert_json5("transport/link/tx/lease", json.dumps(transport_lease))
     conf.insert_json5("transport/link/tx/keep_alive", json.dumps(keep_alive))
     if mode == "client":
         # Retry the router for a while instead of failing at once (startup in any order).

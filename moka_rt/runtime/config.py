@@ -51,7 +51,8 @@ class RuntimeConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """Zenoh mode of the group processes (they connect to the router)."""
     clock: Literal["realtime", "lockstep"] = "realtime"
     lease_ms: int = 3000
-    """Zenoh transport lease: a frozen peer is detected after about this long."""
+    """A frozen or cut-off peer is declared gone within this time (the Zenoh transport lease
+    is set one keep-alive period shorter, since Zenoh notices an expiry up to that late)."""
     keep_alive: int = 4
     """Keep-alive messages per lease."""
     multicast_scouting: bool = False
