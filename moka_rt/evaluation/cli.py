@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
 import time
 from pathlib import Path
 
+from moka_rt.evaluation.interrupt import Interrupted, run_interruptible
 from moka_rt.evaluation.results import (
     failure_chart,
     failure_table,
@@ -110,7 +110,15 @@ def main(args: argparse.Namespace) -> int:
         f"workers -> {out}",
         flush=True,
     )
-    results = asyncio.run(evaluate(options))
+    try:
+        results = run_interruptible(evaluate(options))
+    except Interrupted as exc:
+        print(
+            f"\n{exc}: the finished episodes are in {options.json_path}; run the same command "
+            "with --resume to go on",
+            flush=True,
+        )
+        return 130
     wall = time.monotonic() - started
     backend = next((r.vlm_backend for r in results if r.vlm_backend), "?")
     label = f"MOKA {args.mode}" + (f" ({args.ablation})" if args.ablation != "none" else "")
