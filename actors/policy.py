@@ -1,13 +1,14 @@
 """The ``policy`` actor: a distilled student policy in place of reasoning, grasping and motion
 planning, acting in its own 5 Hz loop on the runtime clock.
 
-After ``policy/start`` (the instruction) and until ``policy/stop``, every control period it
-captures the policy's cameras (the sim's ``capture``, not published), reads the newest
-``robot/state``, runs the network in a worker thread and publishes a ``robot/command`` in
-``twist`` mode (linear, angular, gripper) stamped with the tick. While stopped it holds the
-arm with a pose command at where it stopped, so in lockstep the world keeps stepping. It
-publishes ``robot/command`` every tick, as the controller does: run it in configs without the
-controller.
+After ``policy/start`` (the instruction and the subtask index) and until ``policy/stop``, every
+control period it captures the policy's cameras (the sim's ``capture``, not published), reads
+the newest ``robot/state``, runs the network in a worker thread and publishes a
+``robot/command`` in ``twist`` mode (linear, angular, gripper) stamped with the tick. The
+student predicts a chunk of actions per tick; the chunks of consecutive ticks are blended
+(temporal ensembling, reset at every start). While stopped it holds the arm with a pose command
+at where it stopped, so in lockstep the world keeps stepping. It publishes ``robot/command``
+every tick, as the controller does: run it in configs without the controller.
 """
 
 from __future__ import annotations
@@ -19,14 +20,17 @@ import numpy as np
 
 from moka_rt import msgs
 from moka_rt.policy.messages import PolicyStart, PolicyStatus
-from moka_rt.runtime import Actor, LockstepClock
+from moka_rt.runtime import Actor, CallError, LockstepClock
 
 
 class PolicyActorConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     checkpoint: str
     """Student checkpoint written by ``moka-rt train``."""
     period_ms: int = 200
-    threads: int = 2
+    threads: int = 1
+    """torch CPU threads for inference (more spin-wait on a loaded machine)."""
+    ensemble_decay: float = 0.1
+    """Temporal ensembling: weight exp(-decay * age) per earlier prediction of a tick."""
     capture_timeout_s: float = 10.0
     max_linear_speed: float = 0.5
     """Commanded twists are clipped to these (m/s, rad/s)."""
@@ -44,10 +48,14 @@ class PolicyActor(Actor[PolicyActorConfig]):
         from moka_rt.policy.inference import PolicyRunner
 
         self.runner = await self.ctx.run_blocking(
-            PolicyRunner.load, self.config.checkpoint, self.config.threads
+            PolicyRunner.load,
+            self.config.checkpoint,
+            self.config.threads,
+            self.config.ensemble_decay,
         )
         self.states = self.ctx.subscribe("robot/state", msgs.RobotState)
         self.instruction: str | None = None
+        self.subtask = 0
         self.ticks = 0
         self.seq = 0
         self._inference_ms: list[float] = []
@@ -64,9 +72,11 @@ class PolicyActor(Actor[PolicyActorConfig]):
 
     async def start(self, req: PolicyStart) -> PolicyStatus:
         self.instruction = req.instruction
+        self.subtask = req.subtask
         self.ticks = 0
         self._inference_ms.clear()
-        self.ctx.event("policy", f"acting on {req.instruction!r}")
+        self.runner.reset()
+        self.ctx.event("policy", f"acting on {req.instruction!r}, subtask {req.subtask + 1}")
         return self._status()
 
     async def stop(self, _req: msgs.Empty) -> PolicyStatus:
@@ -86,6 +96,7 @@ class PolicyActor(Actor[PolicyActorConfig]):
             instruction=self.instruction or "",
             ticks=self.ticks,
             mean_inference_ms=mean,
+            subtask=self.subtask,
         )
 
     # -- the loop ------------------------------------------------------------------------------
@@ -100,7 +111,9 @@ class PolicyActor(Actor[PolicyActorConfig]):
             await clock.sleep_until_ns(deadline)
             command = await self._act() if self.instruction is not None else None
             if command is None and self.config.hold_when_stopped:
-                command = self.hold or self._hold_here()
+                # Running but no action this tick: hold where the arm is, not where it stopped.
+                running = self.instruction is not None
+                command = self._hold_here() if running else (self.hold or self._hold_here())
             if command is not None:
                 self.seq += 1
                 stamped = msgspec.structs.replace(command, stamp_ns=deadline, seq=self.seq)
@@ -114,17 +127,24 @@ class PolicyActor(Actor[PolicyActorConfig]):
     async def _act(self) -> msgs.RobotCommand | None:
         from moka_rt.dataset.features import state_vector
 
-        instruction = self.instruction
-        frames = [
-            await self.ctx.call(
-                "sim",
-                "capture",
-                msgs.CaptureRequest(camera=camera, publish=False),
-                msgs.CameraFrame,
-                timeout=self.config.capture_timeout_s,
-            )
-            for camera in self.runner.cameras
-        ]
+        instruction, subtask = self.instruction, self.subtask
+        try:
+            frames = [
+                await self.ctx.call(
+                    "sim",
+                    "capture",
+                    msgs.CaptureRequest(camera=camera, publish=False),
+                    msgs.CameraFrame,
+                    timeout=self.config.capture_timeout_s,
+                )
+                for camera in self.runner.cameras
+            ]
+        except CallError as exc:
+            # On a loaded machine the sim can miss its liveliness for a moment: skip the tick
+            # (the arm holds) rather than take the actor down with it.
+            self.ctx.count("capture_failures")
+            self.ctx.log.warning("tick without cameras (holding): %s", exc)
+            return None
         state = self.states.latest()
         if state is None or instruction is None:
             return None
@@ -133,7 +153,9 @@ class PolicyActor(Actor[PolicyActorConfig]):
             state.ee_position, state.ee_quaternion, state.gripper_width, state.joint_positions
         )
         started = time.perf_counter()
-        action = await self.ctx.run_blocking(self.runner.act, images, proprioception, instruction)
+        action = await self.ctx.run_blocking(
+            self.runner.act, images, proprioception, instruction, subtask
+        )
         self._inference_ms.append((time.perf_counter() - started) * 1e3)
         self.ticks += 1
         return msgs.RobotCommand(

@@ -79,7 +79,12 @@ class PolicyEpisodeRunner(EpisodeRunner):
         started = clock.now_ns()
         limit_ns = int(cfg.policy_time_limit_s * NS)
         try:
-            await self.call("policy", "start", PolicyStart(instruction=instruction), PolicyStatus)
+            await self.call(
+                "policy",
+                "start",
+                PolicyStart(instruction=instruction, subtask=index),
+                PolicyStatus,
+            )
             while True:
                 await clock.sleep(cfg.policy_check_period_s)
                 reply = await self.call(

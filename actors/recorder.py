@@ -20,7 +20,7 @@ import msgspec
 
 from moka_rt import msgs
 from moka_rt.dataset.messages import BeginEpisode, EndEpisode, RecorderStatus, SubtaskStart
-from moka_rt.runtime import Actor, LockstepClock
+from moka_rt.runtime import Actor, CallError, LockstepClock
 
 NS = 1_000_000_000
 
@@ -165,21 +165,30 @@ class RecorderActor(Actor[RecorderConfig]):
 
     async def _sample(self, tick_ns: int) -> None:
         subtask = self.subtask_index
-        frames = await asyncio.gather(
-            *(
-                self.ctx.call(
-                    "sim",
-                    "capture",
-                    msgs.CaptureRequest(camera=camera, publish=False),
-                    msgs.CameraFrame,
-                    timeout=self.config.capture_timeout_s,
+        try:
+            frames = await asyncio.gather(
+                *(
+                    self.ctx.call(
+                        "sim",
+                        "capture",
+                        msgs.CaptureRequest(camera=camera, publish=False),
+                        msgs.CameraFrame,
+                        timeout=self.config.capture_timeout_s,
+                    )
+                    for camera in self.config.cameras
                 )
-                for camera in self.config.cameras
             )
-        )
+        except CallError as exc:
+            # A capture that failed (the sim briefly unreachable) costs this tick, not the
+            # recording: the tick is acknowledged so the lockstep barrier goes on.
+            self.ctx.count("capture_failures")
+            self.log.warning("tick skipped, no frames: %s", exc)
+            frames = None
         state = self.states.latest()
         self._acks += 1
         self.ctx.publish("recorder/sampled", msgs.ClockTick(stamp_ns=tick_ns, seq=self._acks))
+        if frames is None:
+            return
         if state is None:
             self.ctx.count("ticks_without_state")
             return

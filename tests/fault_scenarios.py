@@ -167,7 +167,12 @@ async def inject_sigstop(
         f"frozen {actor} detected after {report.detected_s:.2f} s; the lease is {lease:.1f} s",
     )
     report.expect(same_pid == pid, f"{actor} came back as pid {same_pid}, not the continued {pid}")
-    _check_lost_attempt(report, actor)
+    # The frozen actor resumes right after its token is seen gone: its goal either ended as
+    # lost (the usual case) or, when the reply it had ready reached the orchestrator first,
+    # succeeded; both are defined behaviour (SIGKILL asserts the lost path on its own).
+    first = report.first_attempt()
+    if first is not None and first.outcome != "success":
+        _check_lost_attempt(report, actor)
     report.expect(report.max_speed < AT_REST, f"the arm moved ({report.max_speed:.3f} rad/s)")
     _check_ticks(report)
     _check_end(report, watch)

@@ -51,7 +51,7 @@ VX = 0.05
 
 def tiny_student(path) -> None:
     """A student that learned one thing: move along +x at VX with the gripper half open."""
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     config = PolicyConfig(image_size=32, image_features=8, hidden=32)
     rng = np.random.default_rng(0)
     n = 32
@@ -82,9 +82,12 @@ async def test_the_student_drives_the_arm_with_twists_at_5_hz(tmp_path):
                     await asyncio.sleep(0.05)
                 before = np.array(states.latest().ee_position)
                 status = await ctx.call(
-                    "policy", "start", PolicyStart(instruction="close the drawer"), PolicyStatus
+                    "policy",
+                    "start",
+                    PolicyStart(instruction="close the drawer", subtask=1),
+                    PolicyStatus,
                 )
-                assert status.running
+                assert status.running and status.subtask == 1
                 twists: list[msgs.RobotCommand] = []
                 while len(twists) < 10:
                     command = await commands.next(timeout=30)

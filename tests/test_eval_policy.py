@@ -20,7 +20,7 @@ from tests.kernel_harness import REPO, moka_rt
 
 
 def tiny_student(path) -> None:
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     config = PolicyConfig(image_size=32, image_features=8, hidden=32)
     rng = np.random.default_rng(0)
     n = 32

@@ -17,7 +17,9 @@ from moka_rt.policy.errors import CheckpointError
 from moka_rt.policy.model import PolicyConfig, StudentPolicy
 
 FORMAT = "moka-rt-student-policy"
-VERSION = 1
+VERSION = 2
+"""2: keypoint encoders, action chunks and the gripper's closed/open split (version 1 checkpoints
+are from the flattened-feature student without chunks)."""
 
 
 @dataclass(frozen=True)

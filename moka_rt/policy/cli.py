@@ -1,6 +1,6 @@
-"""``moka-rt train --dataset DIR --out CKPT [--steps N] [--batch B]``: distil a student policy
-from a demonstration dataset, printing progress, and write the checkpoint and its loss plot
-(``CKPT`` with the suffix ``.loss.png``)."""
+"""``moka-rt train --dataset DIR --out CKPT [--steps N] [--batch B] [--chunk K]``: distil a
+student policy from a demonstration dataset, printing progress, and write the checkpoint and its
+loss plot (``CKPT`` with the suffix ``.loss.png``)."""
 
 from __future__ import annotations
 
@@ -20,10 +20,23 @@ def register_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--batch", type=int, default=64, help="batch size (default 64)")
     p.add_argument("--lr", type=float, default=1e-3, help="learning rate (default 1e-3)")
     p.add_argument("--image-size", type=int, default=64, help="image side in pixels (64)")
+    p.add_argument("--chunk", type=int, default=8, help="actions predicted per step (8)")
+    p.add_argument("--keypoints", type=int, default=32, help="keypoints per camera (32)")
+    p.add_argument("--shift", type=int, default=4, help="random image shift, pixels (4)")
     p.add_argument(
         "--cameras", default="", help="comma-separated cameras (default: all of the dataset)"
     )
-    p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    p.add_argument(
+        "--keep-idle",
+        action="store_true",
+        help="train on the frames where the demonstration waits too (default: left out)",
+    )
+    p.add_argument(
+        "--minutes", type=float, default=0.0, help="stop after this much training time (0: none)"
+    )
+    p.add_argument(
+        "--threads", type=int, default=1, help="torch CPU threads (default 1: see TrainConfig)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=train_main)
 
@@ -75,23 +88,33 @@ def train_main(args: argparse.Namespace) -> int:
         policy_config = PolicyConfig(
             cameras=cameras,
             image_size=args.image_size,
+            image_features=args.keypoints,
+            chunk=args.chunk,
             state_dim=len(reader.spec.state_names),
             action_dim=len(reader.spec.action_names),
         )
         started = time.perf_counter()
-        data = DemonstrationSet.from_dataset(args.dataset, policy_config)
+        data = DemonstrationSet.from_dataset(
+            args.dataset, policy_config, drop_idle=not args.keep_idle
+        )
+        recorded = sum(e.length for e in reader.episodes)
         print(
-            f"dataset {args.dataset}: {data.episodes} episodes, {len(data)} frames, cameras "
+            f"dataset {args.dataset}: {data.episodes} episodes, {recorded} frames "
+            f"({len(data)} trained on, idle ones left out: {not args.keep_idle}), cameras "
             f"{', '.join(cameras)} (loaded in {time.perf_counter() - started:.1f} s)"
         )
         config = TrainConfig(
             steps=args.steps,
             batch_size=args.batch,
             learning_rate=args.lr,
+            shift=args.shift,
+            max_seconds=args.minutes * 60,
             seed=args.seed,
             threads=args.threads,
         )
         result = train_policy(data, policy_config, config, progress=_ProgressLine())
+        if len(result.losses) < config.steps:
+            sys.stderr.write(f"\nstopped at the time limit of {args.minutes:g} min\n")
     except (DatasetError, PolicyError, ValueError) as exc:
         print(f"moka-rt train: {exc}", file=sys.stderr)
         return 1
@@ -101,14 +124,18 @@ def train_main(args: argparse.Namespace) -> int:
         "dataset": str(args.dataset),
         "episodes": data.episodes,
         "frames": len(data),
+        "recorded_frames": recorded,
         "batch_size": config.batch_size,
         "learning_rate": config.learning_rate,
         "threads": config.threads,
+        "chunk": policy_config.chunk,
+        "shift": config.shift,
     }
     save_checkpoint(args.out, result.model, data.normalization, training)
     plot = draw_loss_plot(result.losses, loss_plot_path(args.out), title=f"{args.out.name} loss")
     print(
-        f"trained {summary['steps']} steps in {summary['seconds']:.1f} s: loss "
+        f"trained {summary['steps']} steps in {summary['seconds']:.1f} s "
+        f"({summary['steps_per_s']:.2f} steps/s): loss "
         f"{summary['first_loss']:.4f} -> {summary['final_loss']:.4f}; wrote {args.out} and {plot}"
     )
     return 0

@@ -8,6 +8,8 @@ from moka_rt.msgs import Msg
 
 class PolicyStart(Msg):
     instruction: str
+    subtask: int = 0
+    """Index of the subtask the policy acts on (the student is conditioned on it)."""
 
 
 class PolicyStatus(Msg):
@@ -16,3 +18,4 @@ class PolicyStatus(Msg):
     ticks: int = 0
     """Control ticks the policy has acted on since it was last started."""
     mean_inference_ms: float = 0.0
+    subtask: int = 0

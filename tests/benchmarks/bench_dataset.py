@@ -3,7 +3,7 @@
 Renders real simulated frames (the drawer-closing scene, ``top``/``front``/``wrist``, with the
 arm moving), writes ``--episodes`` episodes of ``--frames`` frames (5 Hz, 320 x 240 h264) into
 a LeRobot dataset, reads them back, then trains the default student for ``--train-steps``
-steps on 2 threads. Rendering is timed apart from writing.
+steps on 1 thread. Rendering is timed apart from writing.
 
     python tests/benchmarks/bench_dataset.py [--episodes 3] [--frames 50] [--train-steps 200]
 """
@@ -100,10 +100,10 @@ def bench_training(root: Path, steps: int) -> None:
     started = time.perf_counter()
     data = DemonstrationSet.from_dataset(root, config)
     load_s = time.perf_counter() - started
-    result = train_policy(data, config, TrainConfig(steps=steps, batch_size=64, threads=2))
+    result = train_policy(data, config, TrainConfig(steps=steps, batch_size=64, threads=1))
     s = result.summary()
     print(
-        f"student (3 cameras 64x64, batch 64, 2 threads): load {load_s:.1f} s for {len(data)} "
+        f"student (3 cameras 64x64, batch 64, 1 thread): load {load_s:.1f} s for {len(data)} "
         f"frames; {steps} steps in {s['seconds']:.1f} s = {s['seconds'] / steps * 1e3:.0f} "
         f"ms/step; loss {s['first_loss']:.3f} -> {s['final_loss']:.3f}"
     )
