@@ -11,7 +11,7 @@ truth answers (``sim/task``, ``sim/ground_truth``).
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 import msgspec
 import numpy as np
@@ -54,35 +54,49 @@ class ReasoningActor(Actor[ReasoningConfig]):
             + (f" ({self.config.vlm.model})" if self.config.vlm.model else ""),
         )
 
-    async def _ask(self, request, parse):
+    async def _ask(self, request, parse) -> tuple[Any, dict[str, Any]]:
+        """Ask, re-asking after an invalid reply; the parsed value (None when no reply
+        validated or the VLM failed) and the answer's common fields (text, attempts, backend,
+        model, latency_s, error)."""
         from moka_rt.reasoning.errors import ReplyError
         from moka_rt.reasoning.prompting import reask_request
+        from moka_rt.reasoning.vlm.base import VLMError
 
-        latency, attempts, text, error = 0.0, 0, "", ""
-        reply = None
-        for attempts in range(1, self.config.reasks + 2):
-            answer = await self.backend.complete(request)
-            latency += answer.latency_s
-            text, reply = answer.text, answer
+        cfg = self.config
+        unanswered = dict(
+            text="", attempts=0, backend=cfg.vlm.backend, model=cfg.vlm.model, latency_s=0.0
+        )
+        fields = dict(unanswered)
+        latency, error = 0.0, ""
+        for attempts in range(1, cfg.reasks + 2):
             try:
-                return parse(text), text, attempts, latency, answer, ""
+                answer = await self.backend.complete(request)
+            except VLMError as exc:
+                return None, {**unanswered, "error": f"VLM: {exc}"}
+            latency += answer.latency_s
+            fields.update(
+                text=answer.text,
+                attempts=attempts,
+                backend=answer.backend,
+                model=answer.model,
+                latency_s=latency,
+            )
+            try:
+                return parse(answer.text), {**fields, "error": ""}
             except ReplyError as exc:
                 error = str(exc)
                 self.ctx.event("reask", f"reply {attempts} invalid: {error}", level="warning")
-                request = reask_request(request, text, exc)
-        return None, text, attempts, latency, reply, error
+                request = reask_request(request, answer.text, exc)
+        return None, {**fields, "error": error}
 
     async def plan(self, req: msgs.PlanRequest, goal: GoalContext) -> msgs.PlanAnswer:
         from moka_rt.reasoning.oracle import OracleContext
         from moka_rt.reasoning.prompting import plan_request
         from moka_rt.reasoning.replies import parse_plan
-        from moka_rt.reasoning.vlm.base import VLMError
 
         self.backend.new_episode()
         request = plan_request(req.instruction, req.image_png)
         if self.config.vlm.backend == "oracle":
-            from moka_rt.sim.tasks.base import Subtask
-
             info = await self.ctx.call(
                 self.config.sim_actor,
                 "task",
@@ -90,43 +104,17 @@ class ReasoningActor(Actor[ReasoningConfig]):
                 msgs.TaskInfo,
                 timeout=self.config.call_timeout_s,
             )
-            request = request.with_context(
-                OracleContext.for_plan(
-                    [
-                        Subtask(
-                            s.instruction, s.object_grasped, s.object_unattached, s.motion_direction
-                        )
-                        for s in info.subtasks
-                    ]
-                ),
-            )
-        try:
-            subtasks, text, attempts, latency, answer, error = await self._ask(request, parse_plan)
-        except VLMError as exc:
-            return msgs.PlanAnswer(
-                subtasks=[],
-                text="",
-                attempts=0,
-                backend=self._backend(),
-                model=self.config.vlm.model,
-                latency_s=0.0,
-                error=f"VLM: {exc}",
-            )
+            request = request.with_context(OracleContext.for_plan(_task_subtasks(info)))
+        subtasks, fields = await self._ask(request, parse_plan)
         return msgs.PlanAnswer(
             subtasks=subtasks or [],
-            text=text,
-            attempts=attempts,
-            backend=answer.backend if answer else self._backend(),
-            model=answer.model if answer else self.config.vlm.model,
-            latency_s=latency,
-            error=error,
+            **fields,
         )
 
     async def motion(self, req: msgs.MotionQuery, goal: GoalContext) -> msgs.MotionAnswer:
         from moka_rt.reasoning.oracle import OracleContext, PinholeCamera
         from moka_rt.reasoning.prompting import motion_request
         from moka_rt.reasoning.replies import parse_motion
-        from moka_rt.reasoning.vlm.base import VLMError
 
         cfg = self.config
         examples = self._examples(req) if cfg.mode == "in-context" else []
@@ -160,32 +148,15 @@ class ReasoningActor(Actor[ReasoningConfig]):
         def parse(text: str) -> msgs.MotionReply:
             return parse_motion(text, req.markset, req.subtask)
 
-        try:
-            reply, text, attempts, latency, answer, error = await self._ask(request, parse)
-        except VLMError as exc:
-            return msgs.MotionAnswer(
-                reply=None,
-                text="",
-                attempts=0,
-                backend=self._backend(),
-                model=cfg.vlm.model,
-                latency_s=0.0,
-                error=f"VLM: {exc}",
-            )
+        reply, fields = await self._ask(request, parse)
         return msgs.MotionAnswer(
             reply=reply,
-            text=text,
-            attempts=attempts,
-            backend=answer.backend if answer else self._backend(),
-            model=answer.model if answer else cfg.vlm.model,
-            latency_s=latency,
-            error=error,
+            **fields,
         )
 
     async def single(self, req: msgs.SingleQuery, goal: GoalContext) -> msgs.SingleAnswer:
         from moka_rt.reasoning.prompting import single_query_request
         from moka_rt.reasoning.replies import parse_single
-        from moka_rt.reasoning.vlm.base import VLMError
 
         cfg = self.config
         self.backend.new_episode()
@@ -205,32 +176,15 @@ class ReasoningActor(Actor[ReasoningConfig]):
                 for subtask, reply in parse_single(text, req.markset)
             ]
 
-        try:
-            steps, text, attempts, latency, answer, error = await self._ask(request, parse)
-        except VLMError as exc:
-            return msgs.SingleAnswer(
-                steps=[],
-                text="",
-                attempts=0,
-                backend=self._backend(),
-                model=cfg.vlm.model,
-                latency_s=0.0,
-                error=f"VLM: {exc}",
-            )
+        steps, fields = await self._ask(request, parse)
         return msgs.SingleAnswer(
             steps=steps or [],
-            text=text,
-            attempts=attempts,
-            backend=answer.backend if answer else self._backend(),
-            model=answer.model if answer else cfg.vlm.model,
-            latency_s=latency,
-            error=error,
+            **fields,
         )
 
     async def _single_context(self, req: msgs.SingleQuery):
         """The oracle's context of a single query: the task's subtasks and ground truths."""
         from moka_rt.reasoning.oracle import OracleContext, PinholeCamera
-        from moka_rt.sim.tasks.base import Subtask
         from moka_rt.sim.wire import ground_truth_affordance
 
         cfg = self.config
@@ -249,10 +203,7 @@ class ReasoningActor(Actor[ReasoningConfig]):
                 )
             )
         return OracleContext.for_single(
-            [
-                Subtask(s.instruction, s.object_grasped, s.object_unattached, s.motion_direction)
-                for s in info.subtasks
-            ],
+            _task_subtasks(info),
             [ground_truth_affordance(gt) for gt in truths[: len(info.subtasks)]],
             req.markset,
             PinholeCamera(np.asarray(req.intrinsics, float), np.asarray(req.extrinsics, float)),
@@ -263,7 +214,6 @@ class ReasoningActor(Actor[ReasoningConfig]):
         from moka_rt.reasoning.oracle import OracleContext
         from moka_rt.reasoning.prompting import check_request
         from moka_rt.reasoning.replies import parse_check
-        from moka_rt.reasoning.vlm.base import VLMError
 
         cfg = self.config
         request = check_request(req.instruction, req.before_png, req.after_png)
@@ -276,32 +226,12 @@ class ReasoningActor(Actor[ReasoningConfig]):
                 timeout=cfg.call_timeout_s,
             )
             request = request.with_context(OracleContext.for_check(truth.success))
-        try:
-            verdict, text, attempts, latency, answer, error = await self._ask(request, parse_check)
-        except VLMError as exc:
-            return msgs.CheckAnswer(
-                success=False,
-                reason="",
-                text="",
-                attempts=0,
-                backend=self._backend(),
-                model=cfg.vlm.model,
-                latency_s=0.0,
-                error=f"VLM: {exc}",
-            )
+        verdict, fields = await self._ask(request, parse_check)
         return msgs.CheckAnswer(
             success=bool(verdict and verdict.success),
             reason=verdict.reason if verdict else "",
-            text=text,
-            attempts=attempts,
-            backend=answer.backend if answer else self._backend(),
-            model=answer.model if answer else cfg.vlm.model,
-            latency_s=latency,
-            error=error,
+            **fields,
         )
-
-    def _backend(self) -> str:
-        return self.config.vlm.backend
 
     def _examples(self, req: msgs.MotionQuery) -> list:
         """Successful examples of the same task and subtask, never from the query's own seed."""
@@ -314,3 +244,13 @@ class ReasoningActor(Actor[ReasoningConfig]):
             task=req.task or None,
             subtask_index=req.subtask_index,
         )
+
+
+def _task_subtasks(info: msgs.TaskInfo) -> list:
+    """The sim task's subtasks as the oracle's ground truth."""
+    from moka_rt.sim.tasks.base import Subtask
+
+    return [
+        Subtask(s.instruction, s.object_grasped, s.object_unattached, s.motion_direction)
+        for s in info.subtasks
+    ]
