@@ -249,7 +249,8 @@ def test_no_hierarchy_asks_one_query_on_every_object_and_a_retry_asks_it_again(t
     # Every object of the scene was marked, one letter each, the task's part first: the
     # drawer's marks are P (with the hierarchy, an unattached object's are Q).
     assert second.reply.target_keypoint.startswith("P")
-    assert first.timings["vlm_s"] >= 0 and "vlm_s" in second.timings
+    # Each query was timed in the attempt that asked it: the marks and the VLM wait.
+    assert all("vlm_s" in a.timings and a.timings["marks_s"] > 0 for a in (first, second))
 
 
 def _motion_requests(transcript: Path) -> list[dict]:
