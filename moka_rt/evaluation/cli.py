@@ -6,6 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
+from moka_rt.evaluation.cli_common import add_worker_arguments, parse_tasks
 from moka_rt.evaluation.interrupt import Interrupted, run_interruptible
 from moka_rt.evaluation.results import (
     failure_chart,
@@ -26,7 +27,6 @@ def register(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", default="100-109", help="A-B (inclusive), N, or a comma list")
     p.add_argument("--mode", choices=list(MODES), default="zero-shot")
     p.add_argument("--ablation", choices=list(ABLATIONS), default="none")
-    p.add_argument("--workers", type=int, default=2, help="parallel worker runtimes")
     p.add_argument("--json", type=Path, help="write one record per episode here")
     p.add_argument(
         "--out",
@@ -45,33 +45,19 @@ def register(p: argparse.ArgumentParser) -> None:
         help="evaluate this distilled student checkpoint (moka-rt train) instead of MOKA",
     )
     p.add_argument("--examples", default="", help="in-context example store to use")
-    p.add_argument("--episode-timeout", type=float, default=600.0)
     p.add_argument(
         "--resume",
         action="store_true",
         help="keep the finished episodes of --json and run the rest",
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config override for every worker (repeatable)",
-    )
+    add_worker_arguments(p)
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
     from moka_rt.runtime.config import load_config
-    from moka_rt.sim.tasks import TASKS
 
-    tasks = list(TASKS) if args.tasks == "all" else [t.strip() for t in args.tasks.split(",")]
-    unknown = [t for t in tasks if t not in TASKS]
-    if unknown:
-        raise ConfigError(
-            f"--tasks: unknown task(s) {', '.join(unknown)}; tasks: {', '.join(TASKS)}"
-        )
+    tasks = parse_tasks(args.tasks)
     try:
         seeds = parse_seeds(args.seeds)
     except ValueError as exc:

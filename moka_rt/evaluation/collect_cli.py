@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
 import time
 from pathlib import Path
 
+from moka_rt.evaluation.cli_common import add_worker_arguments, parse_tasks
+from moka_rt.evaluation.interrupt import Interrupted, run_interruptible
 from moka_rt.evaluation.results import parse_seeds
 from moka_rt.runtime.errors import ConfigError
 
@@ -22,36 +23,21 @@ def register(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--first-seed", type=int, default=1000, help="first seed for --episodes")
     p.add_argument("--out", required=True, type=Path, help="dataset folder (appended to)")
-    p.add_argument("--workers", type=int, default=2, help="parallel worker runtimes")
     p.add_argument(
         "--config", type=Path, default=DEFAULT_BASE, help="base runtime config of each worker"
     )
     p.add_argument(
         "--work", type=Path, help="folder for logs and episodes (default runs/collect-<time>)"
     )
-    p.add_argument("--episode-timeout", type=float, default=600.0)
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="config override for every worker (repeatable)",
-    )
+    add_worker_arguments(p)
     p.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
     from moka_rt.evaluation.collect import CollectOptions, collect
     from moka_rt.runtime.config import load_config
-    from moka_rt.sim.tasks import TASKS
 
-    tasks = list(TASKS) if args.tasks == "all" else [t.strip() for t in args.tasks.split(",")]
-    unknown = [t for t in tasks if t not in TASKS]
-    if unknown:
-        raise ConfigError(
-            f"--tasks: unknown task(s) {', '.join(unknown)}; tasks: {', '.join(TASKS)}"
-        )
+    tasks = parse_tasks(args.tasks)
     seeds: list[int] = []
     if args.seeds is not None:
         try:
@@ -84,7 +70,11 @@ def main(args: argparse.Namespace) -> int:
         f"{options.dataset} (logs and episodes in {work})",
         flush=True,
     )
-    summary = asyncio.run(collect(options))
+    try:
+        summary = run_interruptible(collect(options))
+    except Interrupted as exc:
+        print(f"\n{exc}: the episodes merged so far stay in {options.dataset}", flush=True)
+        return 130
     size = sum(f.stat().st_size for f in options.dataset.rglob("*") if f.is_file())
     minutes = summary.wall_s / 60
     print(
