@@ -115,6 +115,7 @@ class EpisodeAttempts(EpisodeStages):
             approach_distance=self.cfg.approach_distance,
             follow_distance=self.cfg.follow_distance,
             waypoint_mode=self.cfg.waypoint_mode,
+            align_axes=self.cfg.align_axes,
         )
         try:
             affordance = lift_affordance(

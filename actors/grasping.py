@@ -1,5 +1,5 @@
 """The ``grasping`` actor: ``grasping/propose`` samples antipodal top-down grasps on a depth
-image (in a worker thread) and picks the one nearest the lifted grasp keypoint."""
+image (in a worker thread) and picks the best one near the lifted grasp keypoint."""
 
 from __future__ import annotations
 
@@ -18,6 +18,9 @@ class GraspingConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     """The gripper's full opening (m)."""
     depth_offset: float = 0.02
     """How far below the top surface the fingertips close (m)."""
+    prefer_within: float = 0.015
+    """Of the grasps this much (m) farther from the keypoint than the nearest, the best scored
+    is taken (a squarely closing grasp does not twist the object)."""
 
 
 class GraspingActor(Actor[GraspingConfig]):
@@ -67,7 +70,9 @@ class GraspingActor(Actor[GraspingConfig]):
         )
         if req.keypoint:
             try:
-                chosen = select_grasp(grasps, np.asarray(req.keypoint), req.max_distance)
+                chosen = select_grasp(
+                    grasps, np.asarray(req.keypoint), req.max_distance, self.config.prefer_within
+                )
                 reply.selected = grasps.index(chosen)
             except GraspSelectionError as exc:
                 reply.selection_error = str(exc)

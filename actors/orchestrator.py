@@ -55,6 +55,8 @@ class OrchestratorConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=Tru
     approach_distance: float = 0.08
     follow_distance: float = 0.12
     waypoint_mode: Literal["nearest", "sample", "centre"] = "nearest"
+    align_axes: bool = True
+    """Putting an elongated object into an elongated container lines their long axes up."""
     grasp_max_distance: float = 0.05
     safe_margin: float = 0.12
     video_hz: float = 2.0

@@ -237,3 +237,54 @@ def test_a_target_anywhere_on_a_containers_floor_is_no_mistake():
     across = np.array([0.03, -0.03, 0.02])  # as far, but across the narrow side: off the floor
     (problem,) = judge_reply(reply, lifted(across), truth, markset, K, T)
     assert "target keypoint Q1" in problem
+
+
+def _rod_and_case(case_angle: float) -> tuple[DepthFrame, dict[str, np.ndarray]]:
+    """A 3 cm tall rod lying along the image x axis (world x) and an elongated 1 cm tall case
+    whose long axis is turned ``case_angle`` (rad) from world x."""
+    import cv2
+
+    depth = np.full((H, W), CAMERA_Z, dtype=np.float32)
+    rod = np.zeros((H, W), bool)
+    rod[57:63, 20:60] = True
+    depth[rod] = CAMERA_Z - 0.03
+    case = np.zeros((H, W), np.uint8)
+    box = cv2.boxPoints(((115.0, 60.0), (44.0, 18.0), -np.degrees(case_angle)))
+    cv2.fillPoly(case, [np.round(box).astype(np.int32)], 1)
+    depth[case > 0] = CAMERA_Z - 0.01
+    return DepthFrame(depth, K, T), {"rod": rod, "case": case > 0}
+
+
+@pytest.mark.parametrize("case_angle", [0.0, 0.5, -1.2, np.pi / 2])
+def test_putting_an_elongated_object_into_an_elongated_case_lines_their_axes_up(case_angle):
+    frame, masks = _rod_and_case(case_angle)
+    marks = [
+        msgs.Mark(label="P1", x=40, y=60, object="rod"),
+        msgs.Mark(label="Q1", x=115, y=60, object="case"),
+    ]
+    markset = msgs.MarkSet(width=W, height=H, marks=marks, grid_rows=5, grid_cols=5, tiles=[])
+    reply = msgs.MotionReply(
+        grasp_keypoint="P1", function_keypoint="P1", target_keypoint="Q1", target_angle="downward"
+    )
+    aff = lift_affordance(reply, markset, masks, frame)
+    # The case was drawn turned -case_angle in the image, whose rows run along world -y: its
+    # world angle is case_angle; the turn is the smaller one (a rod is symmetric under a half turn).
+    wanted = (case_angle + np.pi / 2) % np.pi - np.pi / 2
+    assert abs(aff.place_turn) <= np.pi / 2 + 1e-9
+    assert np.cos(2 * (aff.place_turn - wanted)) == pytest.approx(1.0, abs=0.01)
+
+
+def test_a_round_object_is_not_turned():
+    frame, masks = _rod_and_case(0.7)
+    square = np.zeros((H, W), bool)
+    square[50:70, 30:50] = True
+    marks = [
+        msgs.Mark(label="P1", x=40, y=60, object="square"),
+        msgs.Mark(label="Q1", x=115, y=60, object="case"),
+    ]
+    markset = msgs.MarkSet(width=W, height=H, marks=marks, grid_rows=5, grid_cols=5, tiles=[])
+    reply = msgs.MotionReply(
+        grasp_keypoint="P1", function_keypoint="P1", target_keypoint="Q1", target_angle="downward"
+    )
+    aff = lift_affordance(reply, markset, {**masks, "square": square}, frame)
+    assert aff.place_turn == 0.0

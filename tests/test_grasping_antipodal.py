@@ -220,3 +220,15 @@ def test_jaws_do_not_land_on_a_taller_neighbour():
     _check_jaws_on_opposite_sides(bar, grasps, depth, label, T, width_tol=0.004)
     reach = SAMPLER.config.finger_width / 2
     assert min(g.position[0] for g in grasps) > 0.5 + reach - 0.003
+
+
+def test_select_grasp_prefers_the_best_scored_close_to_the_nearest():
+    slanted = Grasp(position=np.array([0.50, 0.0, 0.02]), yaw=0.4, width=0.01, score=0.4)
+    square = Grasp(position=np.array([0.51, 0.0, 0.02]), yaw=0.0, width=0.01, score=0.9)
+    far = Grasp(position=np.array([0.55, 0.0, 0.02]), yaw=0.0, width=0.01, score=1.0)
+    keypoint = np.array([0.499, 0.0, 0.03])
+    grasps = [slanted, square, far]
+    assert select_grasp(grasps, keypoint) is slanted
+    assert select_grasp(grasps, keypoint, prefer_within=0.015) is square
+    # Never past max_distance, however well scored.
+    assert select_grasp(grasps, keypoint, max_distance=0.005, prefer_within=0.1) is slanted

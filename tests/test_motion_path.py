@@ -291,3 +291,30 @@ def test_a_waypoint_away_from_the_object_still_lifts_first():
     )
     phases = [p.phase for p in plan_path(aff, grasp, safe_z=SAFE_Z)]
     assert phases[3:5] == ["lift", "transport"]
+
+
+def test_place_turn_turns_the_held_object_and_lands_its_centre_on_the_target():
+    put_down = Affordance3D(
+        grasp=np.array([0.5, 0.1, 0.03]),
+        function=np.array([0.52, 0.1, 0.0]),
+        target=np.array([0.4, -0.2, 0.02]),
+        pre_contact=np.array([0.4, -0.2, 0.14]),
+        post_contact=None,
+        target_angle="downward",
+        place_turn=0.6,
+    )
+    poses = plan_path(put_down, GRASP, safe_z=SAFE_Z, start_yaw=GRASP.yaw)
+    close = next(p for p in poses if p.phase == "close").yaw
+    carry = next(p for p in poses if p.phase == "target").yaw
+    assert carry - close == pytest.approx(0.6)
+    points, _ = _attached(poses, GRASP.position, put_down.function)
+    assert np.allclose(points["target"], put_down.target, atol=1e-9)
+    unturned = plan_path(
+        Affordance3D(**{**put_down.__dict__, "place_turn": 0.0}), GRASP, safe_z=SAFE_Z
+    )
+    assert {round(p.yaw, 9) for p in unturned} == {round(GRASP.yaw, 9)}
+
+
+def test_place_turn_must_be_an_angle():
+    with pytest.raises(InvalidAffordanceError, match="place_turn"):
+        Affordance3D(None, None, np.zeros(3), None, None, place_turn=float("nan"))

@@ -22,7 +22,10 @@ bottom, not the marked point on its top: the function point is then lowered to t
 object stands on (the median height of a ring of pixels around its mask) under the centre of
 its mask, so the object arrives centred on the target whatever part of it was grasped; the
 target is raised by ``place_clearance`` so the object is let go just above the surface it is
-put on.
+put on. When both the object and the target's object are elongated (the long side of their
+masks at least ``elongation`` times the short one, e.g. glasses and their case), the object
+turns on its way so that its long axis lies along the container's (the smaller of the two
+turns that do): glasses put down across a case 10 cm wide end on its wall.
 
 Inserting a part of the held object (``downward`` with a function keypoint of its own on the
 grasped object, e.g. the stem end of roses standing in a holder) moves that part, the object's
@@ -78,6 +81,10 @@ class LiftingConfig:
     waypoint_mode: WaypointMode = "nearest"
     place_clearance: float = 0.012
     """When putting an object down: its bottom stops this far above the target surface."""
+    align_axes: bool = True
+    """Putting down: line an elongated object's long axis up with an elongated target's."""
+    elongation: float = 1.4
+    """The long/short side ratio above which a mask's long axis is lined up."""
     support_ring_px: int = 6
     """Width of the ring around an object's mask whose height is the surface it stands on."""
 
@@ -176,6 +183,32 @@ def _world_points(rows: np.ndarray, cols: np.ndarray, frame: DepthFrame) -> np.n
     return camera @ T[:3, :3].T + T[:3, 3]
 
 
+def long_axis(mask: np.ndarray, frame: DepthFrame, elongation: float) -> float | None:
+    """World yaw (rad, in [0, pi)) of the long axis of ``mask``'s lifted pixels; ``None`` when
+    the mask is not elongated (long/short standard deviation below ``elongation``)."""
+    rows, cols = np.nonzero(mask & np.isfinite(frame.depth) & (frame.depth > 0))
+    if len(rows) < 10:
+        return None
+    xy = _world_points(rows, cols, frame)[:, :2]
+    values, vectors = np.linalg.eigh(np.cov(xy.T))
+    if values[0] <= 0 or np.sqrt(values[1] / values[0]) < elongation:
+        return None
+    major = vectors[:, 1]
+    return float(np.arctan2(major[1], major[0]) % np.pi)
+
+
+def _alignment_turn(
+    held: np.ndarray, container: np.ndarray, frame: DepthFrame, elongation: float
+) -> float:
+    """The turn (rad, in [-pi/2, pi/2)) that lines the held object's long axis up with the
+    container's; 0 when either is not elongated."""
+    a = long_axis(held, frame, elongation)
+    b = long_axis(container, frame, elongation)
+    if a is None or b is None:
+        return 0.0
+    return float((b - a + np.pi / 2) % np.pi - np.pi / 2)
+
+
 def support_height(mask: np.ndarray, frame: DepthFrame, ring_px: int) -> float | None:
     """World height of the surface around ``mask`` (the median of a ``ring_px`` wide ring),
     ``None`` when the ring has no valid depth."""
@@ -253,6 +286,7 @@ def lift_affordance(
     grasp = point(reply.grasp_keypoint)
     function = point(reply.function_keypoint)
     target = point(reply.target_keypoint)
+    place_turn = 0.0
     if _putting_down(reply) and function is not None and target is not None:
         grasped = _mark(markset, reply.grasp_keypoint).object
         mask = masks.get(grasped)
@@ -260,6 +294,11 @@ def lift_affordance(
         if bottom is not None:
             function = np.array([*_mask_centre_xy(mask.astype(bool), frame), bottom])
             target = target + np.array([0.0, 0.0, cfg.place_clearance])
+        container = masks.get(_mark(markset, reply.target_keypoint).object)
+        if cfg.align_axes and mask is not None and container is not None:
+            place_turn = _alignment_turn(
+                mask.astype(bool), container.astype(bool), frame, cfg.elongation
+            )
     elif _inserting(reply, markset) and function is not None and target is not None:
         mask = masks.get(_mark(markset, reply.grasp_keypoint).object)
         bottom = None if mask is None else support_height(mask, frame, cfg.support_ring_px)
@@ -312,4 +351,5 @@ def lift_affordance(
         post_contact=post,
         target_angle=reply.target_angle,
         release=release,
+        place_turn=place_turn,
     )

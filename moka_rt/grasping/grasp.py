@@ -53,13 +53,19 @@ def yaw_for_closing_axis(axis_angle: float) -> float:
 
 
 def select_grasp(
-    grasps: Sequence[Grasp], keypoint_world: np.ndarray, max_distance: float = 0.05
+    grasps: Sequence[Grasp],
+    keypoint_world: np.ndarray,
+    max_distance: float = 0.05,
+    prefer_within: float = 0.0,
 ) -> Grasp:
-    """The grasp whose centre is nearest ``keypoint_world`` in the horizontal plane.
+    """The grasp nearest ``keypoint_world`` in the horizontal plane; of the grasps no more than
+    ``prefer_within`` metres farther than the nearest, the best scored.
 
     Horizontal distance because the keypoint is lifted onto the object's top surface while the
-    grasp centre sits below it. Raises :class:`GraspSelectionError` when there is no grasp or the
-    nearest one is farther than ``max_distance`` metres, stating the nearest distance.
+    grasp centre sits below it. A little room (``prefer_within``) lets a squarely closing grasp
+    beat a slanted one next to it: jaws that close at a slant twist the object as they square
+    up on it. Raises :class:`GraspSelectionError` when there is no grasp or the nearest one is
+    farther than ``max_distance`` metres, stating the nearest distance.
     """
     keypoint = np.asarray(keypoint_world, dtype=float).reshape(-1)
     if keypoint.shape != (3,):
@@ -75,4 +81,6 @@ def select_grasp(
             f"({keypoint[0]:.3f}, {keypoint[1]:.3f}, {keypoint[2]:.3f}): the nearest of "
             f"{len(grasps)} is {distances[best] * 100:.1f} cm away"
         )
-    return grasps[best]
+    reach = min(distances[best] + prefer_within, max_distance)
+    near = [i for i in range(len(grasps)) if distances[i] <= reach]
+    return grasps[max(near, key=lambda i: (grasps[i].score, -distances[i]))]

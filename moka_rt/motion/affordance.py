@@ -53,6 +53,9 @@ class Affordance3D:
     """Whether the gripper opens after the last waypoint."""
     grasp_yaw: float | None = None
     """A known good grasp yaw (the simulator's scripted one); ``None`` from a VLM reply."""
+    place_turn: float = 0.0
+    """Radians the held object turns about the vertical on its way to the target (putting an
+    elongated object into an elongated container lines their long axes up)."""
 
     def __post_init__(self) -> None:
         for name in _POINTS:
@@ -71,6 +74,10 @@ class Affordance3D:
             )
         if self.grasp_yaw is not None and not math.isfinite(self.grasp_yaw):
             raise InvalidAffordanceError(f"grasp_yaw must be finite, got {self.grasp_yaw}")
+        if not math.isfinite(self.place_turn) or abs(self.place_turn) > math.pi:
+            raise InvalidAffordanceError(
+                f"place_turn must be finite radians in [-pi, pi], got {self.place_turn}"
+            )
 
     @classmethod
     def from_ground_truth(cls, truth: GroundTruthAffordance) -> Affordance3D:

@@ -172,7 +172,9 @@ def _grasp_path(
     function = next(p for p in (aff.function, aff.grasp, grasp.position) if p is not None)
     offset_world = function - grasp.position
     axis = offset_world[:2] if np.linalg.norm(offset_world[:2]) >= cfg.same_point_radius else None
-    grasp_yaw, carry_yaw = _choose_yaws(grasp.yaw, axis, aff.target_angle, start_yaw, cfg)
+    grasp_yaw, carry_yaw = _choose_yaws(
+        grasp.yaw, axis, aff.target_angle, start_yaw, cfg, aff.place_turn
+    )
     offset_hand = rotate_z(offset_world, -grasp_yaw)
     hang = max(0.0, -offset_world[2])  # how far the function point hangs below the fingertip
     g = grasp.position
@@ -302,16 +304,18 @@ def _choose_yaws(
     angle: str,
     start_yaw: float,
     cfg: PathConfig,
+    place_turn: float = 0.0,
 ) -> tuple[float, float]:
     """Grasp yaw (``grasp_yaw + k pi``) and carrying yaw with the least total turning.
 
     The carrying yaw turns the grasp->function axis (``offset_xy`` at grasp time) onto the
-    ``target_angle`` direction; without a direction or axis (``None``) it equals the grasp yaw.
+    ``target_angle`` direction; without a direction or axis (``None``) it is the grasp yaw
+    turned by ``place_turn``.
     """
     low, high = cfg.yaw_limits
     direction = TARGET_DIRECTIONS[angle]
     if direction is None or offset_xy is None or np.linalg.norm(offset_xy) < 1e-3:
-        turn = 0.0
+        turn = place_turn
     else:
         turn = wrap_angle(
             math.atan2(direction[1], direction[0]) - math.atan2(offset_xy[1], offset_xy[0])

@@ -190,9 +190,15 @@ class FurRemoving(SceneTask):
         )
         return bool(off > len(fur) / 2)
 
-    def _sweep(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pre-contact, target and post-contact of the roller's function point: toward -y."""
-        fur = np.array([predicates.body_pos(data, n) for n in self.object_groups["fur"]])
+    def _sweep(
+        self, model: mujoco.MjModel, data: mujoco.MjData
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pre-contact, target and post-contact of the roller's function point: toward -y,
+        through the fur still on the sweater (all of it when none is: a retry rolls over what
+        an earlier pass left)."""
+        pieces = [predicates.body_pos(data, n) for n in self.object_groups["fur"]]
+        left = [p for p in pieces if predicates.in_site_footprint(model, data, "sweater/patch", p)]
+        fur = np.array(left or pieces)
         sweater = predicates.site_pos(data, "sweater/patch")
         direction = -predicates.body_axis(data, "sweater", 1)
         along = (fur - sweater) @ direction
@@ -225,7 +231,7 @@ class FurRemoving(SceneTask):
                 release=False,
                 parts=parts,
             )
-        pre, target, post = self._sweep(data)
+        pre, target, post = self._sweep(model, data)
         return GroundTruthAffordance(
             grasp=handle,
             function=predicates.site_pos(data, "lint_roller/roller"),

@@ -224,9 +224,12 @@ class TableWiping(SceneTask):
         )
         return bool(inside > len(trash) / 2)
 
-    def _sweep(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """Trash centroid and the unit horizontal direction from it to the zone."""
-        trash = np.mean([predicates.body_pos(data, n) for n in self.object_groups["trash"]], 0)
+    def _sweep(self, model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """Centroid of the trash still outside the zone (all of it when none is) and the unit
+        horizontal direction from it to the zone: a retry aims at what an earlier sweep left."""
+        pieces = [predicates.body_pos(data, n) for n in self.object_groups["trash"]]
+        left = [p for p in pieces if not predicates.in_site_footprint(model, data, "trash_zone", p)]
+        trash = np.mean(left or pieces, 0)
         direction = predicates.site_pos(data, "trash_zone") - trash
         direction[2] = 0.0
         return trash, direction / np.linalg.norm(direction)
@@ -247,7 +250,7 @@ class TableWiping(SceneTask):
                     "target": "glasses_case/inside",
                 },
             )
-        trash, direction = self._sweep(data)
+        trash, direction = self._sweep(model, data)
         target = trash.copy()
         target[2] = self.table.top_z + HEAD_SITE_HEIGHT + 0.002
         zone = predicates.site_pos(data, "trash_zone")
@@ -274,7 +277,7 @@ class TableWiping(SceneTask):
                 predicates.body_yaw(data, "glasses_case") - predicates.body_yaw(data, "glasses")
             )
             return placing.place_solution(gt, self.table.top_z, turn=turn)
-        _, direction = self._sweep(data)
+        _, direction = self._sweep(model, data)
         # The head's front face (broom -y) must lead: broom +y points against the sweep.
         heading = float(np.arctan2(-direction[1], -direction[0])) - np.pi / 2
         assert gt.grasp is not None and gt.function is not None and gt.grasp_yaw is not None
