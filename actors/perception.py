@@ -117,7 +117,13 @@ class PerceptionActor(Actor[PerceptionConfig]):
             found = await segmenter.segment(rgb, names) if names else {}
             masks = {name: m.mask for name, m in found.items()}
             annotated = await self.ctx.run_blocking(
-                annotate_subtask, rgb, masks, req.object_grasped, req.object_unattached, **sizes
+                annotate_subtask,
+                rgb,
+                masks,
+                req.object_grasped,
+                req.object_unattached,
+                depth=frame.depth.to_numpy(),
+                **sizes,
             )
         self.ctx.event(
             "marks",

@@ -199,3 +199,58 @@ def test_random_shapes(mask: np.ndarray) -> None:
     points = propose_keypoints(mask)
     assert np.array_equal(points, propose_keypoints(mask))
     assert_good_keypoints(mask, points, spread=0.12)
+
+
+def _open_box(filler: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A box seen from above: a wide near wall (rows 10-45) in front of its floor (rows 45-70,
+    2.5 cm deeper than the rim), walls 4 px thick around the floor; a filler may cover the
+    floor's lower half at rim height."""
+    mask = np.zeros((100, 120), bool)
+    mask[10:74, 30:90] = True
+    depth = np.full(mask.shape, 1.0)
+    depth[mask] = 0.80
+    depth[45:70, 34:86] = 0.825
+    if filler:
+        depth[58:70, 34:86] = 0.81
+    return mask, depth
+
+
+@pytest.mark.parametrize("filler", [False, True])
+def test_a_containers_centre_goes_on_its_floor(filler):
+    mask, depth = _open_box(filler)
+    plain = propose_keypoints(mask, 5)
+    with_depth = propose_keypoints(mask, 5, depth=depth)
+    x, y = with_depth[0]
+    floor_rows = (45, 58) if filler else (45, 70)
+    assert floor_rows[0] <= y < floor_rows[1] and 34 <= x < 86
+    assert depth[y, x] == pytest.approx(0.825)
+    # Without depth the centre is the whole mask's deepest pixel, on the near wall here.
+    assert depth[plain[0][1], plain[0][0]] == pytest.approx(0.80)
+
+
+def test_a_solid_object_or_an_open_recess_keeps_its_centre():
+    mask, depth = _open_box(False)
+    solid = np.where(mask, 0.80, 1.0)
+    assert np.array_equal(propose_keypoints(mask, 5), propose_keypoints(mask, 5, depth=solid))
+    # A lower part reaching the outline (a laptop's base before its lid) is no floor.
+    step = depth.copy()
+    step[45:74, 30:90] = 0.825
+    assert np.array_equal(propose_keypoints(mask, 5), propose_keypoints(mask, 5, depth=step))
+
+
+def test_depth_must_match_the_mask():
+    mask, depth = _open_box(False)
+    with pytest.raises(PerceptionError, match="does not match"):
+        propose_keypoints(mask, 5, depth=depth[:50])
+
+
+def test_something_lying_in_a_container_is_not_its_floor():
+    # Bits of filler over the floor's left: small holes in the box's mask, which the cleaning
+    # fills; they lie deep enough to pass for floor.
+    mask, depth = _open_box(False)
+    for row in range(48, 67, 6):
+        for col in range(37, 64, 6):
+            mask[row : row + 3, col : col + 3] = False
+            depth[row : row + 3, col : col + 3] = 0.82
+    x, y = propose_keypoints(mask, 5, depth=depth)[0]
+    assert 45 <= y < 70 and x >= 68

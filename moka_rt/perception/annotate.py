@@ -6,9 +6,11 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from moka_rt import msgs
+from moka_rt.perception.errors import MarkError
 from moka_rt.perception.grid import TileGrid
 from moka_rt.perception.keypoints import propose_keypoints
 from moka_rt.perception.marks import draw_marks, draw_object_marks
@@ -27,8 +29,12 @@ class AnnotatedImage:
 
 
 def mask_box(mask: np.ndarray) -> tuple[int, int, int, int]:
-    ys, xs = np.nonzero(mask)
-    return int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1
+    """The box ``(x0, y0, x1, y1)`` (ends exclusive) of a mask's nonzero pixels; raises
+    :class:`MarkError` for an empty mask."""
+    x, y, w, h = cv2.boundingRect((mask != 0).view(np.uint8))
+    if w == 0:
+        raise MarkError(f"an empty {mask.shape[1]}x{mask.shape[0]} mask has no box")
+    return x, y, x + w, y + h
 
 
 def annotate_subtask(
@@ -41,9 +47,12 @@ def annotate_subtask(
     grid_cols: int = 5,
     num_boundary: int = 5,
     min_area: int = 50,
+    depth: np.ndarray | None = None,
 ) -> AnnotatedImage:
     """Propose keypoints on the grasped (red ``P``) and unattached (blue ``Q``) objects' masks
-    and draw them with the grid. Raises :class:`MaskTooSmallError` for a mask too small to mark.
+    and draw them with the grid; with the frame's ``depth`` an open container's centre mark
+    goes on its floor (:func:`propose_keypoints`). Raises :class:`MaskTooSmallError` for a mask
+    too small to mark.
     """
     height, width = rgb.shape[:2]
     grid = TileGrid(width, height, rows=grid_rows, cols=grid_cols)
@@ -52,7 +61,9 @@ def annotate_subtask(
         points = propose_keypoints(masks[object_grasped], num_boundary, min_area=min_area)
         grasped = (object_grasped, points)
     if object_unattached:
-        points = propose_keypoints(masks[object_unattached], num_boundary, min_area=min_area)
+        points = propose_keypoints(
+            masks[object_unattached], num_boundary, min_area=min_area, depth=depth
+        )
         unattached = (object_unattached, points)
     annotated, markset = draw_marks(rgb, grasped, unattached, grid)
     boxes = {name: mask_box(masks[name]) for name in (object_grasped, object_unattached) if name}

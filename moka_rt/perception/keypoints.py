@@ -4,6 +4,13 @@ One centre point that always lies inside the mask (the distance-transform maximu
 L shape still gets an inside point), then ``num_boundary`` points spread over the outer contour by
 farthest point sampling. Noisy masks are cleaned first: specks and one-pixel spurs are opened away,
 the largest connected component is kept and its small holes are filled.
+
+With the frame's depth, an open container's centre goes on its floor: when part of the mask
+lies at least ``recess`` metres deeper than the mask's top (its rim) and is enclosed by the rest
+(it touches nowhere the mask's outline), the centre is the deepest pixel of that floor. The
+distance-transform maximum of the whole mask is often on a wall instead: a box seen from a
+slightly oblique camera shows its near outer wall, and a filler lying inside it hides part of
+its floor.
 """
 
 from __future__ import annotations
@@ -40,11 +47,24 @@ def clean_mask(
     return cleaned
 
 
+DEFAULT_RECESS = 0.015
+"""Metres deeper than a mask's rim that a container's floor lies."""
+
+_RIM_BAND_PX = 2
+"""A floor must keep this many pixels clear of the mask's outline: walls enclose it."""
+
+
 def propose_keypoints(
-    mask: np.ndarray, num_boundary: int = 5, *, min_area: int = DEFAULT_MIN_AREA
+    mask: np.ndarray,
+    num_boundary: int = 5,
+    *,
+    min_area: int = DEFAULT_MIN_AREA,
+    depth: np.ndarray | None = None,
+    recess: float = DEFAULT_RECESS,
 ) -> np.ndarray:
     """Candidate keypoints on ``mask`` (H x W, nonzero = object) as ``(1 + num_boundary, 2)``
     integer ``(x, y)`` pixels: the centre first, then the boundary points in sampling order.
+    ``depth`` (H x W metres, optional) puts an open container's centre on its floor.
 
     Deterministic: the same mask always gives the same points. Raises
     :class:`MaskTooSmallError` for an empty mask or one smaller than ``min_area`` once cleaned.
@@ -53,7 +73,16 @@ def propose_keypoints(
         raise PerceptionError(f"num_boundary must be >= 0, got {num_boundary}")
     padded, (x0, y0) = _largest_component_crop(mask, min_area, MAX_HOLE_FRACTION)
     offset = np.array([x0 - 1, y0 - 1])
-    centre = _inside_centre(padded)
+    floor = None
+    if depth is not None:
+        if depth.shape[:2] != mask.shape[:2]:
+            raise PerceptionError(f"depth {depth.shape} does not match the mask {mask.shape}")
+        # The crop starts one pixel before the component's box: pad the depth by one too.
+        h, w = padded.shape
+        crop = np.pad(depth.astype(np.float64), 1)[y0 : y0 + h, x0 : x0 + w]
+        seen = np.pad(mask != 0, 1)[y0 : y0 + h, x0 : x0 + w]
+        floor = _enclosed_floor(padded, seen, crop, recess, min_area)
+    centre = _inside_centre(floor if floor is not None else padded)
     points = [centre]
     if num_boundary:
         contour = _outer_contour(padded) + offset
@@ -127,6 +156,36 @@ def _inside_centre(padded: np.ndarray) -> np.ndarray:
     cx, cy = xs.mean(), ys.mean()
     best = int(np.argmin((cols - cx) ** 2 + (rows - cy) ** 2))
     return np.array([cols[best], rows[best]], dtype=np.int64)
+
+
+def _enclosed_floor(
+    padded: np.ndarray, seen: np.ndarray, depth: np.ndarray, recess: float, min_area: int
+) -> np.ndarray | None:
+    """The largest part of the component at least ``recess`` deeper than its rim (the 10th
+    percentile of its depths) that keeps clear of its outline, or ``None`` (not a container).
+    Only pixels the mask itself holds (``seen``) count: a hole filled in the cleaning is often
+    something lying in the container, not its floor."""
+    inside = padded != 0
+    valid = inside & seen & np.isfinite(depth) & (depth > 0)
+    if np.count_nonzero(valid) < min_area:
+        return None
+    rim = float(np.percentile(depth[valid], 10))
+    deep = (valid & (depth >= rim + recess)).astype(np.uint8)
+    # Enclosed by the outer outline; holes (what lies in the container) do not count.
+    contours, _ = cv2.findContours(padded, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    outer = cv2.drawContours(np.zeros_like(padded), contours, -1, 1, thickness=cv2.FILLED)
+    band = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * _RIM_BAND_PX + 1,) * 2)
+    interior = cv2.erode(outer, band) != 0
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(deep, connectivity=8)
+    if count < 2:
+        return None
+    label = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    region = labels == label
+    if stats[label, cv2.CC_STAT_AREA] < max(min_area, 0.1 * np.count_nonzero(inside)):
+        return None
+    if np.any(region & ~interior):
+        return None
+    return region.astype(np.uint8)
 
 
 def _outer_contour(padded: np.ndarray) -> np.ndarray:
