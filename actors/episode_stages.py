@@ -70,6 +70,8 @@ class EpisodeStages(EpisodeRequests):
                 msgs.MarksRequest(
                     object_grasped=subtask.object_grasped,
                     object_unattached=subtask.object_unattached,
+                    # Only the VLM check shows the frame itself (as the "before" image).
+                    frame_rgb=self.cfg.check != "sim",
                 ),
                 msgs.MarksReply,
                 timeout=self.cfg.marks_timeout_s,

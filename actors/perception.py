@@ -3,6 +3,7 @@ frame, proposes keypoints and draws the marks and the grid (CPU work in a worker
 
 from __future__ import annotations
 
+import time
 from typing import Literal
 
 import msgspec
@@ -12,6 +13,9 @@ from moka_rt import msgs
 from moka_rt.perception.errors import ObjectNotFoundError
 from moka_rt.perception.segmenter import Segmenter
 from moka_rt.runtime import Actor
+
+NO_RGB = msgs.Array.from_numpy(np.zeros((0, 0, 3), dtype=np.uint8))
+"""The frame's RGB in a reply to a :class:`msgs.MarksRequest` with ``frame_rgb`` false."""
 
 
 class PerceptionConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -50,15 +54,22 @@ class PerceptionActor(Actor[PerceptionConfig]):
         self._frames: dict[str, object] = {}
         self.ctx.serve("marks", self.marks, msgs.MarksRequest)
 
-    def _segmenter(self, camera: str, frame_seq: int = -1) -> Segmenter:
+    def _segmenter(
+        self, camera: str, frame_seq: int = -1, captured: dict[str, np.ndarray] | None = None
+    ) -> Segmenter:
         """The configured segmenter; the sim's segments the captured frame ``frame_seq`` (its
-        segmentation was rendered with it), or renders one now for -1."""
+        segmentation was rendered with it), or renders one now for -1. ``captured``: masks
+        that came with the frame, which answer a request for names among them without a
+        call."""
         from moka_rt.perception import SimSegmenter
 
         if self.http_segmenter is not None:
             return self.http_segmenter
+        known = captured or {}
 
         async def sim_masks(names: list[str]) -> dict[str, np.ndarray]:
+            if names and all(name in known for name in names):
+                return {name: known[name] for name in names}
             return await self._sim_masks(names, camera, frame_seq)
 
         return SimSegmenter(sim_masks)
@@ -75,31 +86,43 @@ class PerceptionActor(Actor[PerceptionConfig]):
         )
         return {m.name: m.mask.to_numpy().astype(bool) for m in reply.masks}
 
-    async def _frame(self, camera: str) -> tuple[msgs.CameraFrame, int]:
-        """A fresh frame of ``camera`` and the seq its sim segmentation is kept under (-1:
-        none kept, e.g. a streamed frame)."""
+    async def _frame(
+        self, camera: str, names: list[str]
+    ) -> tuple[msgs.CameraFrame, int, dict[str, np.ndarray]]:
+        """A fresh frame of ``camera``, the seq its sim segmentation is kept under (-1: none
+        kept, e.g. a streamed frame), and the masks of ``names`` that came with it (the sim
+        segments them in the capture's render job, which saves the ``sim/segment`` call)."""
         if self.config.frame_source == "capture":
             segmented = self.http_segmenter is None
             frame = await self.ctx.call(
                 self.config.camera_actor,
                 "capture",
-                msgs.CaptureRequest(camera=camera, segmentation=segmented),
+                msgs.CaptureRequest(
+                    camera=camera, segmentation=segmented, segment=names if segmented else []
+                ),
                 msgs.CameraFrame,
                 timeout=self.config.call_timeout_s,
             )
-            return frame, frame.seq if segmented else -1
+            captured = {m.name: m.mask.to_numpy() for m in frame.masks}
+            if frame.masks:
+                frame = msgspec.structs.replace(frame, masks=[])
+            return frame, frame.seq if segmented else -1, captured
         sub = self._frames.get(camera)
         if sub is None:
             sub = self._frames[camera] = self.ctx.subscribe(
                 self.ctx.keys.camera(camera), msgs.CameraFrame
             )
-        return await sub.next(timeout=self.config.stream_timeout_s), -1
+        return await sub.next(timeout=self.config.stream_timeout_s), -1, {}
 
     async def marks(self, req: msgs.MarksRequest) -> msgs.MarksReply:
         from moka_rt.perception.annotate import annotate_objects, annotate_subtask
 
-        frame, frame_seq = await self._frame(req.camera)
-        segmenter = self._segmenter(req.camera, frame_seq)
+        started = time.perf_counter()
+        subtask_names = [n for n in (req.object_grasped, req.object_unattached) if n]
+        names = list(req.objects) if req.objects else subtask_names
+        frame, frame_seq, captured = await self._frame(req.camera, names)
+        timings = {"frame": time.perf_counter() - started}
+        segmenter = self._segmenter(req.camera, frame_seq, captured)
         rgb = frame.rgb.to_numpy()
         cfg = self.config
         sizes = dict(
@@ -108,14 +131,18 @@ class PerceptionActor(Actor[PerceptionConfig]):
             num_boundary=cfg.num_boundary,
             min_area=cfg.min_area,
         )
+        started = time.perf_counter()
         if req.objects:
             masks = await self._visible_masks(rgb, req.objects, segmenter)
             names = list(masks)
+            timings["segment"] = time.perf_counter() - started
+            started = time.perf_counter()
             annotated = await self.ctx.run_blocking(annotate_objects, rgb, masks, names, **sizes)
         else:
-            names = [n for n in (req.object_grasped, req.object_unattached) if n]
             found = await segmenter.segment(rgb, names) if names else {}
             masks = {name: m.mask for name, m in found.items()}
+            timings["segment"] = time.perf_counter() - started
+            started = time.perf_counter()
             annotated = await self.ctx.run_blocking(
                 annotate_subtask,
                 rgb,
@@ -125,12 +152,15 @@ class PerceptionActor(Actor[PerceptionConfig]):
                 depth=frame.depth.to_numpy(),
                 **sizes,
             )
+        timings["annotate"] = time.perf_counter() - started
         self.ctx.event(
             "marks",
             f"marked {', '.join(names) or 'no objects'}: {len(annotated.markset.marks)} points",
             objects=names,
             points=len(annotated.markset.marks),
         )
+        if not req.frame_rgb:
+            frame = msgspec.structs.replace(frame, rgb=NO_RGB)
         return msgs.MarksReply(
             annotated_png=annotated.png,
             markset=annotated.markset,
@@ -143,6 +173,7 @@ class PerceptionActor(Actor[PerceptionConfig]):
                 for n in names
             ],
             frame=frame,
+            timings=timings,
         )
 
     async def _visible_masks(

@@ -13,12 +13,17 @@ import asyncio
 import concurrent.futures
 import math
 from collections.abc import Callable
-from typing import Annotated, TypeVar
+from typing import TYPE_CHECKING, Annotated, TypeVar
 
 import msgspec
 
 from moka_rt import msgs
 from moka_rt.runtime import Actor, LockstepClock, LockstepDriver
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from moka_rt.sim.cameras import CameraImage
 
 T = TypeVar("T")
 NS = 1_000_000_000
@@ -234,21 +239,41 @@ class SimActor(Actor[SimConfig]):
 
     async def capture(self, req: msgs.CaptureRequest) -> msgs.CameraFrame:
         stamp = self.ctx.clock.now_ns()
-        if req.segmentation:
-            image, geoms = await self._in_world(
-                lambda: self.world.render_with_segmentation(req.camera)
+        names = list(req.segment)
+        segmented = req.segmentation or bool(names)
+        masks: list[msgs.ObjectMask] = []
+        if segmented:
+            image, geoms, masks = await self._in_world(
+                lambda: self._render_segmented(req.camera, names)
             )
         else:
             image = await self._in_world(lambda: self.world.render(req.camera))
         self._frame_seq += 1
-        if req.segmentation:
+        if segmented:
             self._segmented[self._frame_seq] = (req.camera, geoms)
             while len(self._segmented) > KEPT_SEGMENTATIONS:
                 del self._segmented[min(self._segmented)]
         frame = self.wire.camera_frame(image, req.camera, stamp, self._frame_seq)
         if req.publish:
             self.ctx.publish(self.ctx.keys.camera(req.camera), frame, large=True)
-        return frame
+        # The masks answer this request only: the camera stream carries the frame alone.
+        return msgspec.structs.replace(frame, masks=masks) if masks else frame
+
+    def _render_segmented(
+        self, camera: str, names: list[str]
+    ) -> tuple[CameraImage, np.ndarray, list[msgs.ObjectMask]]:
+        """On the world thread: the frame, its geom ids, and the masks of ``names`` in it (none
+        when one is not visible: ``sim/segment`` of the kept frame then raises its error)."""
+        from moka_rt.sim.errors import UnknownObjectError
+
+        image, geoms = self.world.render_with_segmentation(camera)
+        if not names:
+            return image, geoms, []
+        try:
+            found = self.world.objects.masks(geoms, names)
+        except UnknownObjectError:
+            return image, geoms, []
+        return image, geoms, self.wire.object_masks(found).masks
 
     async def segment(self, req: msgs.SegmentRequest) -> msgs.SegmentReply:
         if req.frame_seq < 0:

@@ -51,6 +51,9 @@ class CameraFrame(Msg):
     depth: Array
     intrinsics: list[list[float]]
     extrinsics: list[list[float]]
+    masks: list[ObjectMask] = []
+    """Only in a ``sim/capture`` reply: the masks of the request's ``segment`` names in this
+    frame (never on the camera stream)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -105,6 +108,10 @@ class CaptureRequest(Msg):
     segmentation: bool = False
     """Also render the segmentation of this frame and keep it for ``sim/segment`` with the
     frame's ``seq`` (the last few such frames are kept)."""
+    segment: list[str] = []
+    """Segment these names in this frame too (implies ``segmentation``), in the same render
+    job: the reply's ``masks`` holds one per name when every name is visible, none otherwise
+    (``sim/segment`` with the frame's ``seq`` then says which is not)."""
 
 
 class SegmentRequest(Msg):
@@ -365,6 +372,9 @@ class MarksRequest(Msg):
     object_unattached: str = ""
     camera: str = "top"
     objects: list[str] = []
+    frame_rgb: bool = True
+    """Send the frame's RGB back in ``frame.rgb``; false leaves it empty (0 x 0 x 3) for a
+    caller that does not need it (the annotated PNG holds the image with the marks)."""
 
 
 class MarksReply(Msg):
@@ -374,6 +384,9 @@ class MarksReply(Msg):
     markset: MarkSet
     masks: list[ObjectMask]
     frame: CameraFrame
+    timings: dict[str, float] = {}
+    """Seconds spent on ``frame`` (the capture), ``segment`` and ``annotate`` (keypoints, drawing,
+    PNG) inside the perception actor."""
 
 
 # ---------------------------------------------------------------------------------------------

@@ -83,7 +83,28 @@ async def test_marks_on_a_task_scene(tmp_path):
                         msgs.MarksReply,
                         timeout=30,
                     )
+                # The sim's own error, which tells the orchestrator the plan named an object
+                # the scene does not have.
                 assert "unicorn" in missing.value.remote_message
+                assert "(unknown)" in missing.value.remote_message
+
+                # Where the time went; without the frame's RGB (the orchestrator's request
+                # when the check is the simulator's) the rest of the reply is the same.
+                assert set(reply.timings) == {"frame", "segment", "annotate"}
+                assert all(0 < seconds < 30 for seconds in reply.timings.values())
+                lean = await ctx.call(
+                    "perception",
+                    "marks",
+                    msgs.MarksRequest(
+                        object_grasped="glasses", object_unattached="glasses_case", frame_rgb=False
+                    ),
+                    msgs.MarksReply,
+                    timeout=30,
+                )
+                assert lean.frame.rgb.to_numpy().shape == (0, 0, 3)
+                assert lean.frame.depth.to_numpy().shape == (480, 640)
+                assert [m.name for m in lean.masks] == ["glasses", "glasses_case"]
+                assert decode_png(lean.annotated_png).shape == (480, 640, 3)
 
                 push = await ctx.call(
                     "perception",

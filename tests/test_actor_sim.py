@@ -126,6 +126,43 @@ async def test_sim_serves_frames_masks_truth_and_tracks_commands(tmp_path):
                     )
                 assert f"frame {kept.seq}" in gone.value.remote_message
 
+                # Segmented in the capture's own render: the masks come with the frame, the
+                # same as sim/segment gives for it; the camera stream carries the frame alone.
+                both = await ctx.call(
+                    "sim", "capture", msgs.CaptureRequest(segment=[target]), msgs.CameraFrame
+                )
+                (came,) = both.masks
+                again = await ctx.call(
+                    "sim",
+                    "segment",
+                    msgs.SegmentRequest(names=[target], frame_seq=both.seq),
+                    msgs.SegmentReply,
+                )
+                assert came.name == target and came.box == again.masks[0].box
+                assert came.mask.to_numpy().tolist() == again.masks[0].mask.to_numpy().tolist()
+                ys, xs = np.nonzero(came.mask.to_numpy())
+                assert came.box == [xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]
+                deadline = time.monotonic() + 5.0
+                while frames.latest().seq != both.seq and time.monotonic() < deadline:
+                    await asyncio.sleep(0.05)
+                assert frames.latest().seq == both.seq and not frames.latest().masks
+                # One name not visible: no masks, and sim/segment of the frame says why.
+                partly = await ctx.call(
+                    "sim",
+                    "capture",
+                    msgs.CaptureRequest(segment=[target, "unicorn"], publish=False),
+                    msgs.CameraFrame,
+                )
+                assert partly.masks == []
+                with pytest.raises(RemoteError) as why:
+                    await ctx.call(
+                        "sim",
+                        "segment",
+                        msgs.SegmentRequest(names=[target, "unicorn"], frame_seq=partly.seq),
+                        msgs.SegmentReply,
+                    )
+                assert "'unicorn' (unknown)" in why.value.remote_message
+
                 truth = await ctx.call("sim", "truth", msgs.Empty(), msgs.Truth)
                 assert truth.task == "drawer_closing" and truth.objects and truth.parts
                 check = await ctx.call("sim", "check", msgs.SubtaskIndex(index=0), msgs.CheckReply)

@@ -187,3 +187,22 @@ def test_more_objects_than_letters_is_a_clear_error() -> None:
     objects = [(f"thing{i}", np.array([[10 + i, 10]])) for i in range(len(OBJECT_PREFIXES) + 1)]
     with pytest.raises(MarkError, match="at most"):
         layout_object_marks(GRID, objects)
+
+
+@pytest.mark.parametrize("dtype", [bool, np.uint8])
+def test_a_mask_box_holds_every_pixel_of_the_mask_and_no_more(dtype) -> None:
+    from moka_rt.perception.annotate import mask_box
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        mask = np.zeros((H, W), dtype=dtype)
+        for _ in range(int(rng.integers(1, 4))):
+            x, y = int(rng.integers(0, W)), int(rng.integers(0, H))
+            mask[y : y + int(rng.integers(1, 60)), x : x + int(rng.integers(1, 60))] = 1
+        ys, xs = np.nonzero(mask)
+        assert mask_box(mask) == (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+    corners = np.zeros((H, W), dtype=dtype)
+    corners[0, 0] = corners[H - 1, W - 1] = 1
+    assert mask_box(corners) == (0, 0, W, H)
+    with pytest.raises(MarkError, match="empty"):
+        mask_box(np.zeros((H, W), dtype=dtype))

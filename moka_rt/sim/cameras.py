@@ -179,11 +179,13 @@ class CameraRenderer:
         finally:
             flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = False
             flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = False
-        colours = np.flipud(colours).astype(np.int32)
-        segment_ids = colours[..., 0] + (colours[..., 1] << 8) + (colours[..., 2] << 16)
+        # Each pixel's colour is its segment id + 1 in little-endian bytes (0: no geom).
+        segment_ids = colours[..., 0].astype(np.uint32)
+        segment_ids |= colours[..., 1].astype(np.uint32) << 8
+        segment_ids |= colours[..., 2].astype(np.uint32) << 16
         ngeom = self._scene.ngeom
         lookup = np.full(ngeom + 1, -1, dtype=np.int32)
         for geom in self._scene.geoms[:ngeom]:
             if geom.segid >= 0 and geom.objtype == mujoco.mjtObj.mjOBJ_GEOM:
                 lookup[geom.segid + 1] = geom.objid
-        return lookup[np.clip(segment_ids, 0, ngeom)]
+        return lookup.take(np.flipud(segment_ids), mode="clip")

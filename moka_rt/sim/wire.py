@@ -37,13 +37,14 @@ def robot_state(state: SimRobotState, stamp_ns: int, seq: int) -> msgs.RobotStat
 
 
 def object_masks(masks: dict[str, np.ndarray]) -> msgs.SegmentReply:
+    """Non-empty bool masks as uint8 0/1 arrays with their boxes (ends exclusive)."""
     out = []
     for name, mask in masks.items():
-        ys, xs = np.nonzero(mask)
-        box = [int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1]
-        out.append(
-            msgs.ObjectMask(name=name, mask=msgs.Array.from_numpy(mask.astype(np.uint8)), box=box)
-        )
+        rows = np.flatnonzero(mask.any(axis=1))
+        cols = np.flatnonzero(mask.any(axis=0))
+        box = [int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1]
+        pixels = mask.view(np.uint8) if mask.dtype == bool else mask.astype(np.uint8)
+        out.append(msgs.ObjectMask(name=name, mask=msgs.Array.from_numpy(pixels), box=box))
     return msgs.SegmentReply(masks=out)
 
 
