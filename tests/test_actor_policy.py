@@ -49,8 +49,9 @@ checkpoint = "{checkpoint}"
 VX = 0.05
 
 
-def tiny_student(path) -> None:
-    """A student that learned one thing: move along +x at VX with the gripper half open."""
+def tiny_student(path, action_noise: float = 1e-5) -> None:
+    """A student that learned one thing: move along +x at VX with the gripper half open (with
+    a large ``action_noise`` its actions depend on what it sees instead)."""
     torch.set_num_threads(1)
     config = PolicyConfig(image_size=32, image_features=8, hidden=32)
     rng = np.random.default_rng(0)
@@ -58,11 +59,20 @@ def tiny_student(path) -> None:
     images = rng.integers(0, 255, (n, 3, 3, 32, 32), dtype=np.uint8)
     states = rng.normal(0, 1, (n, 15)).astype(np.float32)
     actions = np.tile(np.array([VX, 0, 0, 0, 0, 0, 0.04], np.float32), (n, 1))
-    actions += rng.normal(0, 1e-5, actions.shape).astype(np.float32)
+    actions += rng.normal(0, action_noise, actions.shape).astype(np.float32)
     text = np.tile(encode_instruction("close the drawer", config.text_dim), (n, 1))
     data = DemonstrationSet.from_arrays(images, states, text, actions)
     result = train_policy(data, config, TrainConfig(steps=5, batch_size=8))
     save_checkpoint(path, result.model, data.normalization)
+
+
+async def holding(commands) -> None:
+    """Wait until the stopped policy holds the arm with pose commands (it has robot states:
+    its first tick after startup may be a zero twist), and drop what came before."""
+    while (await commands.next(timeout=30)).mode != "pose":
+        pass
+    while commands.poll() is not None:
+        pass
 
 
 async def test_the_student_drives_the_arm_with_twists_at_5_hz(tmp_path):
@@ -78,6 +88,7 @@ async def test_the_student_drives_the_arm_with_twists_at_5_hz(tmp_path):
                 commands = ctx.subscribe("robot/command", msgs.RobotCommand, queue=256)
                 states = ctx.subscribe("robot/state", msgs.RobotState)
                 await ctx.wait_for_actors(["sim", "policy"], timeout=60)
+                await holding(commands)
                 while states.latest() is None:
                     await asyncio.sleep(0.05)
                 before = np.array(states.latest().ee_position)

@@ -14,10 +14,11 @@ import torch
 
 from moka_rt.dataset import DatasetSpec, DatasetWriter
 from moka_rt.policy.augment import random_shift
-from moka_rt.policy.checkpoint import load_checkpoint, save_checkpoint
+from moka_rt.policy.checkpoint import load_checkpoint, save_checkpoint, set_demonstrated
 from moka_rt.policy.chunking import TemporalEnsemble
 from moka_rt.policy.cli import register_train
 from moka_rt.policy.data import DemonstrationSet, Normalization, idle_frames, preprocess_images
+from moka_rt.policy.demonstrations import DemonstratedDurations
 from moka_rt.policy.errors import CheckpointError, PolicyInputError
 from moka_rt.policy.inference import PolicyRunner
 from moka_rt.policy.model import PolicyConfig, SpatialSoftmax, StudentPolicy
@@ -254,3 +255,15 @@ def test_train_command_learns_from_a_lerobot_dataset(tmp_path, capsys):
     )
     opened = actions[actions[:, 6] >= 0.01, 6]
     assert checkpoint.normalization.action_mean[6] == pytest.approx(opened.mean())
+    # Both subtasks of every episode took LENGTH / 2 frames at the dataset's 5 fps.
+    half = LENGTH / 2 / spec.fps
+    demonstrated = {i: (half, half) for i in set(instructions)}
+    assert checkpoint.demonstrated.longest_s == demonstrated
+    set_demonstrated(out, DemonstratedDurations())
+    durations_only = parser.parse_args(
+        ["--dataset", str(root), "--out", str(out), "--only-durations"]
+    )
+    assert durations_only.func(durations_only) == 0
+    again = load_checkpoint(out)
+    assert again.demonstrated.longest_s == demonstrated
+    assert again.training == checkpoint.training

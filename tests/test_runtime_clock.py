@@ -116,3 +116,29 @@ async def test_lockstep_runs_faster_than_realtime_with_one_command_per_period(tm
                 )
                 await driver2.run(until_ns=driver.now_ns + 3 * PERIOD_NS)
                 assert driver2.barrier_timeouts == 3
+
+
+async def test_lockstep_repeats_a_tick_while_its_barrier_waits():
+    """A process that missed the tick (it subscribed late) gets it again and meets the barrier
+    long before the timeout."""
+    published: list[tuple[int, int]] = []
+    met = asyncio.Event()
+
+    def publish(t: int, seq: int) -> None:
+        published.append((t, seq))
+        if len(published) == 3:
+            met.set()
+
+    driver = LockstepDriver(
+        period_ns=PERIOD_NS,
+        publish_tick=publish,
+        advance=lambda a, b: asyncio.sleep(0),
+        barrier=lambda t: met.wait(),
+        barrier_timeout_s=5.0,
+        repeat_tick_s=0.02,
+    )
+    started = time.monotonic()
+    await driver.step()
+    assert time.monotonic() - started < 1.0
+    assert published == [(0, 0)] * 3
+    assert (driver.barrier_timeouts, driver.now_ns, driver.seq) == (0, PERIOD_NS, 1)

@@ -1,6 +1,8 @@
 """``moka-rt train --dataset DIR --out CKPT [--steps N] [--batch B] [--chunk K]``: distil a
-student policy from a demonstration dataset, printing progress, and write the checkpoint and its
-loss plot (``CKPT`` with the suffix ``.loss.png``)."""
+student policy from a demonstration dataset, printing progress, and write the checkpoint (with
+the longest demonstration of each subtask, for evaluation time limits) and its loss plot
+(``CKPT`` with the suffix ``.loss.png``). ``--only-durations`` writes the durations into an
+existing checkpoint without training."""
 
 from __future__ import annotations
 
@@ -38,6 +40,12 @@ def register_train(p: argparse.ArgumentParser) -> None:
         "--threads", type=int, default=1, help="torch CPU threads (default 1: see TrainConfig)"
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--only-durations",
+        action="store_true",
+        help="do not train: write the dataset's longest demonstration of each subtask into the "
+        "existing checkpoint --out (for checkpoints trained before they were kept)",
+    )
     p.set_defaults(func=train_main)
 
 
@@ -78,12 +86,16 @@ def train_main(args: argparse.Namespace) -> int:
     from moka_rt.dataset import DatasetError, DatasetReader
     from moka_rt.policy.checkpoint import save_checkpoint
     from moka_rt.policy.data import DemonstrationSet
+    from moka_rt.policy.demonstrations import dataset_durations
     from moka_rt.policy.model import PolicyConfig
     from moka_rt.policy.plot import draw_loss_plot
     from moka_rt.policy.train import TrainConfig, train_policy
 
+    if args.only_durations:
+        return _write_durations(args.dataset, args.out)
     try:
         reader = DatasetReader(args.dataset)
+        durations = dataset_durations(args.dataset)
         cameras = tuple(c for c in args.cameras.split(",") if c) or reader.cameras
         policy_config = PolicyConfig(
             cameras=cameras,
@@ -131,11 +143,28 @@ def train_main(args: argparse.Namespace) -> int:
         "chunk": policy_config.chunk,
         "shift": config.shift,
     }
-    save_checkpoint(args.out, result.model, data.normalization, training)
+    save_checkpoint(args.out, result.model, data.normalization, training, durations)
     plot = draw_loss_plot(result.losses, loss_plot_path(args.out), title=f"{args.out.name} loss")
     print(
         f"trained {summary['steps']} steps in {summary['seconds']:.1f} s "
         f"({summary['steps_per_s']:.2f} steps/s): loss "
         f"{summary['first_loss']:.4f} -> {summary['final_loss']:.4f}; wrote {args.out} and {plot}"
     )
+    return 0
+
+
+def _write_durations(dataset: Path, checkpoint: Path) -> int:
+    from moka_rt.dataset import DatasetError
+    from moka_rt.policy.checkpoint import set_demonstrated
+    from moka_rt.policy.demonstrations import dataset_durations
+
+    try:
+        durations = dataset_durations(dataset)
+        set_demonstrated(checkpoint, durations)
+    except (DatasetError, PolicyError) as exc:
+        print(f"moka-rt train: {exc}", file=sys.stderr)
+        return 1
+    for instruction, seconds in durations.longest_s.items():
+        print(f"{instruction!r}: longest demonstration per subtask {list(seconds)} s")
+    print(f"wrote the demonstrated durations of {dataset} into {checkpoint}")
     return 0

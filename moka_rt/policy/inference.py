@@ -44,6 +44,11 @@ class PolicyRunner:
     def cameras(self) -> tuple[str, ...]:
         return self.config.cameras
 
+    def demonstrated_s(self, instruction: str, subtask: int) -> float | None:
+        """The longest demonstration of this subtask in the student's dataset (None: unknown,
+        e.g. a checkpoint written before the durations were kept)."""
+        return self.checkpoint.demonstrated.subtask_s(instruction, subtask)
+
     def reset(self) -> None:
         """Forget the chunks of earlier ticks (a new subtask or episode starts)."""
         self.ensemble.reset()

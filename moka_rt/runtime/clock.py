@@ -105,6 +105,9 @@ class LockstepDriver:
     (``barrier(t)``, e.g. the controller's command stamped ``t``; after ``barrier_timeout_s`` of
     wall time the period runs anyway, so a dead controller cannot freeze the world, and the
     robot's watchdog holds it still), then advance the world (``advance(t, t + period)``).
+    While the barrier waits, the tick is published again every ``repeat_tick_s``: a process
+    that subscribed after the tick went out (an actor still starting) gets it and can meet the
+    barrier, instead of the period waiting out the whole timeout.
     """
 
     def __init__(
@@ -116,6 +119,7 @@ class LockstepDriver:
         barrier: Callable[[int], Awaitable[None]],
         barrier_timeout_s: float = 2.0,
         start_ns: int = 0,
+        repeat_tick_s: float = 1.0,
     ) -> None:
         if period_ns <= 0:
             raise ValueError(f"lockstep period must be positive, got {period_ns} ns")
@@ -124,6 +128,7 @@ class LockstepDriver:
         self._advance = advance
         self._barrier = barrier
         self.barrier_timeout_s = barrier_timeout_s
+        self.repeat_tick_s = repeat_tick_s
         self.now_ns = start_ns
         self.seq = 0
         self.barrier_timeouts = 0
@@ -131,10 +136,21 @@ class LockstepDriver:
     async def step(self) -> None:
         """Run one period."""
         self._publish_tick(self.now_ns, self.seq)
+        barrier = asyncio.ensure_future(self._barrier(self.now_ns))
+        deadline = time.monotonic() + self.barrier_timeout_s
         try:
-            await asyncio.wait_for(self._barrier(self.now_ns), self.barrier_timeout_s)
-        except TimeoutError:
-            self.barrier_timeouts += 1
+            while True:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    self.barrier_timeouts += 1
+                    break
+                done, _ = await asyncio.wait({barrier}, timeout=min(remaining, self.repeat_tick_s))
+                if done:
+                    barrier.result()
+                    break
+                self._publish_tick(self.now_ns, self.seq)
+        finally:
+            barrier.cancel()
         end = self.now_ns + self.period_ns
         await self._advance(self.now_ns, end)
         self.now_ns = end
