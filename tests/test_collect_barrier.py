@@ -56,10 +56,15 @@ async def test_the_period_waits_for_an_active_acknowledging_key_only(tmp_path):
                 states = ctx.subscribe("robot/state", msgs.RobotState)
                 await ctx.wait_for_actors(["sim"], timeout=60)
                 seq = 0
+                last = -1
 
                 async def tick() -> tuple[int, float]:
-                    nonlocal seq
-                    stamp = (await ticks.next(timeout=30)).stamp_ns
+                    # A tick is published again while its barrier waits: take each stamp once.
+                    nonlocal seq, last
+                    stamp = last
+                    while stamp <= last:
+                        stamp = (await ticks.next(timeout=30)).stamp_ns
+                    last = stamp
                     seq += 1
                     ctx.publish("robot/command", hold(stamp, seq))
                     return stamp, time.monotonic()
