@@ -23,7 +23,7 @@ from moka_rt import msgs
 from moka_rt.motion import tracking, trajectory
 from moka_rt.motion.path import PathPlanningError, PathPose, Phase
 from moka_rt.motion.pose import top_down_quaternion, yaw_from_quaternion
-from moka_rt.motion.wire import path_from_msgs
+from moka_rt.motion.wire import path_from_msgs, pose_hold
 from moka_rt.runtime import Actor, GoalContext, LockstepClock
 
 SWITCH_INTERVAL_S = 0.0005
@@ -327,30 +327,20 @@ class ControllerActor(Actor[ControllerConfig]):
             self._state_was_stale = True
         elif self._state_was_stale and self.hold is not None:
             self._state_was_stale = False
-            self.hold = self._here(state, self.hold.gripper)
+            self.hold = pose_hold(state, self.hold.gripper)
             self.ctx.event("motion", "robot state fresh again: holding where the arm is")
         if self.hold is None:
             if state is None:
                 return None
-            self.hold = self._here(state, state.gripper_width)
+            self.hold = pose_hold(state)
         return msgspec.structs.replace(self.hold)
-
-    def _here(self, state: msgs.RobotState, gripper: float) -> msgs.RobotCommand:
-        return msgs.RobotCommand(
-            stamp_ns=0,
-            seq=0,
-            mode="pose",
-            position=list(state.ee_position),
-            quaternion=list(state.ee_quaternion),
-            gripper=gripper,
-        )
 
     def _hold_here(self, reason: str) -> None:
         """Stop where the arm is now, keeping the gripper as commanded."""
         state = self.states.latest()
         if state is not None:
             gripper = self.hold.gripper if self.hold is not None else state.gripper_width
-            self.hold = self._here(state, gripper)
+            self.hold = pose_hold(state, gripper)
         self.ctx.event("motion", f"motion stopped: {reason}; holding")
 
     def _end(self, result: msgs.MotionResult) -> None:

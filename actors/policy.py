@@ -29,7 +29,8 @@ import time
 import msgspec
 
 from moka_rt import msgs
-from moka_rt.policy.commands import action_command, pose_hold, still_twist
+from moka_rt.motion.wire import pose_hold
+from moka_rt.policy.commands import action_command, still_twist
 from moka_rt.policy.messages import PolicyStart, PolicyStatus
 from moka_rt.policy.run import PolicyRun
 from moka_rt.policy.sequence import SubtaskEnd, SubtaskSequence, checked_sequence

@@ -31,3 +31,16 @@ def path_from_msgs(poses: Sequence[msgs.PathPoseMsg]) -> list[PathPose]:
         )
         for p in poses
     ]
+
+
+def pose_hold(state: msgs.RobotState, gripper: float | None = None) -> msgs.RobotCommand:
+    """A pose command that holds the fingertip where ``state`` has it, the gripper at
+    ``gripper`` (default: its width in ``state``)."""
+    return msgs.RobotCommand(
+        stamp_ns=0,
+        seq=0,
+        mode="pose",
+        position=list(state.ee_position),
+        quaternion=list(state.ee_quaternion),
+        gripper=state.gripper_width if gripper is None else gripper,
+    )

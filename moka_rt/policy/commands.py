@@ -1,5 +1,6 @@
 """The ``robot/command`` messages a student sends: its action as a clipped end-effector twist,
-and the holds (a pose where the arm is, or a zero twist when its pose is not known)."""
+and a zero twist to hold still when the arm's pose is not known (the pose hold where it is:
+:func:`moka_rt.motion.wire.pose_hold`)."""
 
 from __future__ import annotations
 
@@ -29,18 +30,6 @@ def still_twist(gripper: float) -> msgs.RobotCommand:
     """Hold still without knowing the arm's pose: a zero twist, the gripper at ``gripper``."""
     return msgs.RobotCommand(
         stamp_ns=0, seq=0, mode="twist", linear=[0.0] * 3, angular=[0.0] * 3, gripper=gripper
-    )
-
-
-def pose_hold(state: msgs.RobotState) -> msgs.RobotCommand:
-    """Hold the fingertip and the gripper where ``state`` has them."""
-    return msgs.RobotCommand(
-        stamp_ns=0,
-        seq=0,
-        mode="pose",
-        position=list(state.ee_position),
-        quaternion=list(state.ee_quaternion),
-        gripper=state.gripper_width,
     )
 
 
