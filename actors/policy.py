@@ -294,16 +294,18 @@ class PolicyActor(Actor[PolicyActorConfig]):
         from moka_rt.dataset.features import state_vector
 
         try:
-            frames = [
-                await self.ctx.call(
-                    "sim",
-                    "capture",
-                    msgs.CaptureRequest(camera=camera, publish=False),
-                    msgs.CameraFrame,
-                    timeout=self.config.capture_timeout_s,
+            frames = await asyncio.gather(
+                *(
+                    self.ctx.call(
+                        "sim",
+                        "capture",
+                        msgs.CaptureRequest(camera=camera, publish=False),
+                        msgs.CameraFrame,
+                        timeout=self.config.capture_timeout_s,
+                    )
+                    for camera in self.runner.cameras
                 )
-                for camera in self.runner.cameras
-            ]
+            )
         except CallError as exc:
             # On a loaded machine the sim can miss its liveliness for a moment: skip the tick
             # (the arm holds) rather than take the actor down with it.
