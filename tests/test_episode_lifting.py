@@ -255,18 +255,23 @@ def _rod_and_case(case_angle: float) -> tuple[DepthFrame, dict[str, np.ndarray]]
     return DepthFrame(depth, K, T), {"rod": rod, "case": case > 0}
 
 
-@pytest.mark.parametrize("case_angle", [0.0, 0.5, -1.2, np.pi / 2])
-def test_putting_an_elongated_object_into_an_elongated_case_lines_their_axes_up(case_angle):
-    frame, masks = _rod_and_case(case_angle)
+def _put_into_case(held: str, masks: dict[str, np.ndarray], frame: DepthFrame) -> Affordance3D:
+    """Lift "grasp ``held`` at P1 and put it down at Q1 on the case"."""
     marks = [
-        msgs.Mark(label="P1", x=40, y=60, object="rod"),
+        msgs.Mark(label="P1", x=40, y=60, object=held),
         msgs.Mark(label="Q1", x=115, y=60, object="case"),
     ]
     markset = msgs.MarkSet(width=W, height=H, marks=marks, grid_rows=5, grid_cols=5, tiles=[])
     reply = msgs.MotionReply(
         grasp_keypoint="P1", function_keypoint="P1", target_keypoint="Q1", target_angle="downward"
     )
-    aff = lift_affordance(reply, markset, masks, frame)
+    return lift_affordance(reply, markset, masks, frame)
+
+
+@pytest.mark.parametrize("case_angle", [0.0, 0.5, -1.2, np.pi / 2])
+def test_putting_an_elongated_object_into_an_elongated_case_lines_their_axes_up(case_angle):
+    frame, masks = _rod_and_case(case_angle)
+    aff = _put_into_case("rod", masks, frame)
     # The case was drawn turned -case_angle in the image, whose rows run along world -y: its
     # world angle is case_angle; the turn is the smaller one (a rod is symmetric under a half turn).
     wanted = (case_angle + np.pi / 2) % np.pi - np.pi / 2
@@ -278,13 +283,5 @@ def test_a_round_object_is_not_turned():
     frame, masks = _rod_and_case(0.7)
     square = np.zeros((H, W), bool)
     square[50:70, 30:50] = True
-    marks = [
-        msgs.Mark(label="P1", x=40, y=60, object="square"),
-        msgs.Mark(label="Q1", x=115, y=60, object="case"),
-    ]
-    markset = msgs.MarkSet(width=W, height=H, marks=marks, grid_rows=5, grid_cols=5, tiles=[])
-    reply = msgs.MotionReply(
-        grasp_keypoint="P1", function_keypoint="P1", target_keypoint="Q1", target_angle="downward"
-    )
-    aff = lift_affordance(reply, markset, {**masks, "square": square}, frame)
+    aff = _put_into_case("square", {**masks, "square": square}, frame)
     assert aff.place_turn == 0.0
