@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import time
 from dataclasses import dataclass
 from typing import Annotated
@@ -49,6 +50,11 @@ class ControllerConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True)
     """Fingertip x, y, z (m/s) and yaw (rad/s) limits of the trajectories."""
     max_acceleration: list[float] = msgspec.field(default_factory=lambda: [1.0, 1.0, 1.0, 3.0])
     max_jerk: list[float] = msgspec.field(default_factory=lambda: [5.0, 5.0, 5.0, 15.0])
+    lockstep_idle_speed: Annotated[float, msgspec.Meta(ge=0)] = 1.0
+    """In lockstep, a tick with no motion to follow comes at most this many times faster than
+    real time (0: as fast as the CPU allows, as a motion's ticks do). The world then stands by
+    while the runtime perceives and plans, instead of spending the CPU on physics that holds the
+    arm still; a goal arriving ends the wait at once."""
 
 
 @dataclass
@@ -84,6 +90,8 @@ class ControllerActor(Actor[ControllerConfig]):
         self.states = self.ctx.subscribe("robot/state", msgs.RobotState)
         self.motion: _Motion | None = None
         self._ticked = asyncio.Event()
+        self._wake = asyncio.Event()
+        """A goal arrived: an idle tick waiting out its pace comes now."""
         self.hold: msgs.RobotCommand | None = None
         self._state_was_stale = False
         """No fresh robot state since the hold was set: re-anchor it on the next fresh one."""
@@ -121,6 +129,7 @@ class ControllerActor(Actor[ControllerConfig]):
         )
         # Timing a path takes a millisecond or so: do it on the loop right after a tick, when
         # the next one is a whole period away (a worker thread would hold the GIL at tick time).
+        self._wake.set()
         await self._ticked.wait()
         try:
             timed = trajectory.plan_trajectory(path, self.limits, start)
@@ -177,6 +186,7 @@ class ControllerActor(Actor[ControllerConfig]):
         if self.motion is not None:
             self._end(msgs.MotionResult(status="cancelled", reason="replaced by a new motion"))
         self.motion = motion
+        self._wake.set()
         try:
             result = await asyncio.shield(motion.done)
         except asyncio.CancelledError:
@@ -213,10 +223,20 @@ class ControllerActor(Actor[ControllerConfig]):
         period = self.config.period_ms * 1_000_000
         deadline = clock.now_ns()
         lockstep = isinstance(clock, LockstepClock)
+        idle_gap_s = (
+            period / NS / self.config.lockstep_idle_speed
+            if lockstep and self.config.lockstep_idle_speed > 0
+            else 0.0
+        )
+        last_tick_s = time.monotonic()
         while True:
             await clock.sleep_until_ns(deadline)
+            if idle_gap_s and self.motion is None:
+                await self._stand_by(last_tick_s + idle_gap_s)
+            last_tick_s = time.monotonic()
             late_ns = 0 if lockstep else time.time_ns() - deadline
             self._tick()
+            self._wake.clear()
             self._record_lateness(late_ns / 1e6, period)
             self._ticked.set()
             self._ticked.clear()
@@ -226,6 +246,13 @@ class ControllerActor(Actor[ControllerConfig]):
                 skipped = (clock.now_ns() - deadline) // period
                 self.missed += int(skipped)
                 deadline += skipped * period
+
+    async def _stand_by(self, until_s: float) -> None:
+        """Lockstep, no motion: wait until ``until_s`` (monotonic) or a goal's arrival."""
+        remaining = until_s - time.monotonic()
+        if remaining > 0:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._wake.wait(), remaining)
 
     def _record_lateness(self, late_ms: float, period_ns: int) -> None:
         """Tick lateness since start (a bounded window of recent ticks for the percentiles)."""

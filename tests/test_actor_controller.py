@@ -125,3 +125,63 @@ async def test_cancelling_a_goal_stops_the_arm(tmp_path):
                 assert np.linalg.norm(after - before) < 0.005
                 check = await ctx.call("sim", "check", msgs.SubtaskIndex(index=0), msgs.CheckReply)
                 assert not check.success
+
+
+def _stamps(ticks) -> set[int]:
+    """The stamps of the ticks received so far (a tick repeated while its barrier waits is one)."""
+    stamps = set()
+    while (tick := ticks.poll()) is not None:
+        stamps.add(tick.stamp_ns)
+    return stamps
+
+
+IDLE_GAP_S = 4.0
+"""``lockstep_idle_speed = 0.05``: an idle tick at most every 4 s of wall time."""
+
+
+async def test_idle_ticks_stand_by_and_a_goal_goes_at_once(tmp_path):
+    port = free_port()
+    ns = f"k{port}"
+    text = CONFIG.format(ns=ns, port=port, task="drawer_closing", seed=0)
+    # The sim's barrier waits out the stand-by instead of stepping on without a command.
+    text += "barrier_timeout_s = 30.0\n\n[controller]\nlockstep_idle_speed = 0.05\n"
+    cfg = write_config(tmp_path / "c.toml", text)
+    async with router(port):
+        with spawn(group_process(cfg, "world")), spawn(group_process(cfg, "control")):
+            async with client_context(port, ns) as ctx:
+                ticks = ctx.subscribe("clock", msgs.ClockTick, queue=256)
+                await ctx.wait_for_actors(["sim", "controller"], timeout=60)
+                first = (await ticks.next(timeout=30)).stamp_ns
+                # Idle: the world stands by (as fast as the CPU allows would be dozens).
+                await asyncio.sleep(6.0)
+                idle = _stamps(ticks) | {first}
+                assert len(idle) <= 4, f"{len(idle)} idle ticks in 6 s at one per 4 s"
+                # A goal in the middle of a stand-by starts at once, and a motion's ticks are
+                # not paced: each comes long before the next idle tick would be due.
+                path = await _plan(ctx, 0)
+                last = max(idle | _stamps(ticks))
+                while (tick := await ticks.next(timeout=30)).stamp_ns <= last:
+                    pass  # an idle tick published again while its barrier waits
+                last = tick.stamp_ns
+                await asyncio.sleep(0.5)
+                loop = asyncio.get_running_loop()
+                start = loop.time()
+                goal = await ctx.start_goal(
+                    "controller",
+                    "execute",
+                    msgs.ExecuteRequest(path=path_to_msgs(path)),
+                    result_type=msgs.MotionResult,
+                    progress_type=msgs.MotionProgress,
+                )
+                while (tick := await ticks.next(timeout=30)).stamp_ns <= last:
+                    pass
+                started = loop.time() - start
+                result = await goal.result(timeout=120)
+                wall = loop.time() - start
+                assert result.status == "succeeded", result.reason
+                assert started < IDLE_GAP_S - 1.0, f"the next tick came after {started:.1f} s"
+                moved = len(_stamps(ticks) | {tick.stamp_ns})
+                assert moved >= 10, f"the drawer's push took {moved} ticks"
+                assert wall < moved * IDLE_GAP_S / 4, (
+                    f"{moved} ticks of motion took {wall:.1f} s: paced like idle ticks"
+                )
