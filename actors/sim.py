@@ -3,15 +3,19 @@
 Publishes ``robot/state`` at ``state_hz``, tracks ``robot/command`` (latest wins; a command older
 than the watchdog timeout holds the arm still), and serves ``capture``, ``segment``, ``truth``,
 ``reset``, ``task``, ``check`` and ``ground_truth``. In ``lockstep`` it is the runtime's time
-source. Every world call runs on one worker thread (MuJoCo's GL context belongs to the thread
-that made it), never on the event loop.
+source. Every world call runs on a worker thread, never on the event loop, one at a time:
+renders and queries on the world thread (MuJoCo's GL context belongs to the thread that made
+it), and in lockstep the physics steps on a thread of its own at a lower CPU priority.
 """
 
 from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import logging
 import math
+import os
+import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Annotated, TypeVar
 
@@ -56,6 +60,11 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     robot: str = "builtin"
     """``builtin`` (the primitive Panda) or ``menagerie`` (MuJoCo Menagerie's meshed Panda)."""
     menagerie_path: str = ""
+    lockstep_physics_nice: Annotated[int, msgspec.Meta(ge=0, le=19)] = 10
+    """Lockstep: the physics steps on a thread this much nicer than the process (0: the world
+    thread, at its priority). In lockstep the physics is the batch part of a run, as fast as
+    the CPU allows: the runtime's perception and planning, this worker's and the others', get
+    a core first. The steps and their results are the same."""
     """Menagerie checkout for ``robot = "menagerie"``; empty: ``$MOKA_RT_MENAGERIE``."""
 
 
@@ -88,11 +97,29 @@ def command_fault(cmd: msgs.RobotCommand, joints: int) -> str:
     return ""
 
 
+def _be_nicer(increment: int) -> None:
+    """Raise the calling thread's niceness (Linux: per thread) by ``increment``."""
+    try:
+        tid = threading.get_native_id()
+        now = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, now + increment))
+    except OSError as exc:
+        logging.getLogger(__name__).warning("physics thread keeps its priority: %s", exc)
+
+
 class SimActor(Actor[SimConfig]):
     Config = SimConfig
 
     async def setup(self) -> None:
         self._pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="sim-world")
+        self._world_lock = threading.Lock()
+        """Held by whichever thread uses the world (world and physics threads)."""
+        self._physics_pool = self._pool
+        nice = self.config.lockstep_physics_nice
+        if isinstance(self.ctx.clock, LockstepClock) and nice > 0:
+            self._physics_pool = concurrent.futures.ThreadPoolExecutor(
+                1, thread_name_prefix="sim-physics", initializer=_be_nicer, initargs=(nice,)
+            )
         from moka_rt.sim.world import SimWorld
 
         cfg = self.config
@@ -127,8 +154,15 @@ class SimActor(Actor[SimConfig]):
         self.ctx.serve("check", self.check, msgs.SubtaskIndex)
         self.ctx.serve("ground_truth", self.ground_truth, msgs.SubtaskIndex)
 
-    async def _in_world(self, fn: Callable[[], T]) -> T:
-        return await asyncio.get_running_loop().run_in_executor(self._pool, fn)
+    async def _in_world(
+        self, fn: Callable[[], T], pool: concurrent.futures.Executor | None = None
+    ) -> T:
+        def locked() -> T:
+            with self._world_lock:
+                return fn()
+
+        executor = pool or self._pool
+        return await asyncio.get_running_loop().run_in_executor(executor, locked)
 
     # -- stepping ------------------------------------------------------------------------------
 
@@ -171,7 +205,7 @@ class SimActor(Actor[SimConfig]):
 
         first = True
         while now < end_ns:
-            state = await self._in_world(lambda f=first: chunk(f))
+            state = await self._in_world(lambda f=first: chunk(f), self._physics_pool)
             self.ctx.publish("robot/state", state)
             first = False
 
@@ -338,3 +372,5 @@ class SimActor(Actor[SimConfig]):
             # Leave the arm holding still and free the GL context on its own thread.
             await self._in_world(world.close)
         self._pool.shutdown(wait=False)
+        if self._physics_pool is not self._pool:
+            self._physics_pool.shutdown(wait=False)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -203,10 +204,20 @@ async def test_sim_serves_frames_masks_truth_and_tracks_commands(tmp_path):
                 assert moved < 0.005
 
 
-async def _lockstep_run(tmp_path, seed: int, ticks: int) -> list[float]:
+def thread_niceness(pid: int) -> list[int]:
+    """The niceness of each thread of process ``pid`` (Linux ``/proc``)."""
+    values = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        stat = (task / "stat").read_text()
+        values.append(int(stat.rsplit(")", 1)[1].split()[16]))  # field 19: nice
+    return values
+
+
+async def _lockstep_run(tmp_path, seed: int, ticks: int) -> tuple[list[float], list[int]]:
+    """The final state after ``ticks`` pose commands, and the sim's thread niceness."""
     port, ns, cfg = make(tmp_path, clock="lockstep", seed=seed)
     async with router(port):
-        with spawn(group_process(cfg, "world")):
+        with spawn(group_process(cfg, "world")) as proc:
             clock = LockstepClock()
             async with client_context(port, ns, clock=clock) as ctx:
                 ctx.bus.subscribe_keyed(
@@ -226,12 +237,15 @@ async def _lockstep_run(tmp_path, seed: int, ticks: int) -> list[float]:
                 await asyncio.sleep(0.2)
                 final = states.latest()
                 assert final.stamp_ns == start + ticks * 200_000_000
-                return final.joint_positions + final.ee_position
+                return final.joint_positions + final.ee_position, thread_niceness(proc.pid)
 
 
 async def test_lockstep_is_deterministic(tmp_path):
     started = time.monotonic()
-    first = await _lockstep_run(tmp_path, seed=3, ticks=30)
-    second = await _lockstep_run(tmp_path, seed=3, ticks=30)
+    first, niceness = await _lockstep_run(tmp_path, seed=3, ticks=30)
+    second, _ = await _lockstep_run(tmp_path, seed=3, ticks=30)
     assert first == second
     assert time.monotonic() - started < 60
+    # The physics stepped on its own thread, nicer than the rest (lockstep_physics_nice 10).
+    base = min(niceness)
+    assert niceness.count(min(19, base + 10)) == 1, niceness
