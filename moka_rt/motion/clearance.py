@@ -24,7 +24,8 @@ def safe_height_from_depth(
     valid = np.isfinite(depth) & (depth > 0)
     if not valid.any():
         raise PathPlanningError("safe height: the depth image has no valid reading")
-    far = float(depth[valid].max())
-    filled = np.where(valid, depth, far).astype(np.float32)
+    # Reductions with ``where`` instead of boolean indexing: no copy of the valid pixels.
+    far = float(np.max(depth, where=valid, initial=0.0))
+    filled = np.where(valid, depth, np.float32(far))
     heights = world_heights(cv2.medianBlur(filled, 5), np.asarray(K), np.asarray(T))
-    return float(heights[valid].max()) + margin
+    return float(np.max(heights, where=valid, initial=-np.inf)) + margin
