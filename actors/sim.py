@@ -60,12 +60,12 @@ class SimConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     robot: str = "builtin"
     """``builtin`` (the primitive Panda) or ``menagerie`` (MuJoCo Menagerie's meshed Panda)."""
     menagerie_path: str = ""
+    """Menagerie checkout for ``robot = "menagerie"``; empty: ``$MOKA_RT_MENAGERIE``."""
     lockstep_physics_nice: Annotated[int, msgspec.Meta(ge=0, le=19)] = 10
     """Lockstep: the physics steps on a thread this much nicer than the process (0: the world
     thread, at its priority). In lockstep the physics is the batch part of a run, as fast as
     the CPU allows: the runtime's perception and planning, this worker's and the others', get
     a core first. The steps and their results are the same."""
-    """Menagerie checkout for ``robot = "menagerie"``; empty: ``$MOKA_RT_MENAGERIE``."""
 
 
 _COMMAND_FIELDS = {
