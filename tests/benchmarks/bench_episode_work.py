@@ -63,7 +63,10 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def runtime_argv(config: Path, port: int, namespace: str) -> list[str]:
+def runtime_argv(config: Path, port: int, namespace: str, tree: Path = REPO) -> list[str]:
+    """``moka-rt run`` as an eval worker, but with idle ticks as fast as the CPU allows (where
+    the tree's controller can stand by at all): the physics runs during the measurement, as it
+    does for another worker's motion during an eval."""
     sets = [
         f"runtime.namespace={namespace}",
         f'runtime.listen=["tcp/127.0.0.1:{port}"]',
@@ -73,6 +76,8 @@ def runtime_argv(config: Path, port: int, namespace: str) -> list[str]:
         "orchestrator.run_on_start=false",
         "orchestrator.video_hz=0",
     ]
+    if "lockstep_idle_speed" in (tree / "actors" / "controller.py").read_text():
+        sets.append("controller.lockstep_idle_speed=0")
     argv = [sys.executable, "-m", "moka_rt.cli", "run", str(config)]
     for s in sets:
         argv += ["--set", s]
@@ -150,7 +155,7 @@ class Runtime:
         env = dict(os.environ)
         env["PYTHONPATH"] = str(tree)
         self.proc = subprocess.Popen(
-            runtime_argv(config, self.port, self.namespace),
+            runtime_argv(config, self.port, self.namespace, tree),
             cwd=tree,
             env=env,
             start_new_session=True,
