@@ -28,6 +28,7 @@ import time
 
 import msgspec
 
+from actors.camera_frames import capture_frames
 from moka_rt import msgs
 from moka_rt.motion.wire import pose_hold
 from moka_rt.policy.commands import action_command, still_twist
@@ -294,17 +295,8 @@ class PolicyActor(Actor[PolicyActorConfig]):
         from moka_rt.dataset.features import state_vector
 
         try:
-            frames = await asyncio.gather(
-                *(
-                    self.ctx.call(
-                        "sim",
-                        "capture",
-                        msgs.CaptureRequest(camera=camera, publish=False),
-                        msgs.CameraFrame,
-                        timeout=self.config.capture_timeout_s,
-                    )
-                    for camera in self.runner.cameras
-                )
+            frames = await capture_frames(
+                self.ctx, self.runner.cameras, self.config.capture_timeout_s
             )
         except CallError as exc:
             # On a loaded machine the sim can miss its liveliness for a moment: skip the tick

@@ -18,6 +18,7 @@ from typing import Annotated
 
 import msgspec
 
+from actors.camera_frames import capture_frames
 from moka_rt import msgs
 from moka_rt.dataset.messages import BeginEpisode, EndEpisode, RecorderStatus, SubtaskStart
 from moka_rt.runtime import Actor, CallError, LockstepClock
@@ -166,17 +167,8 @@ class RecorderActor(Actor[RecorderConfig]):
     async def _sample(self, tick_ns: int) -> None:
         subtask = self.subtask_index
         try:
-            frames = await asyncio.gather(
-                *(
-                    self.ctx.call(
-                        "sim",
-                        "capture",
-                        msgs.CaptureRequest(camera=camera, publish=False),
-                        msgs.CameraFrame,
-                        timeout=self.config.capture_timeout_s,
-                    )
-                    for camera in self.config.cameras
-                )
+            frames = await capture_frames(
+                self.ctx, self.config.cameras, self.config.capture_timeout_s
             )
         except CallError as exc:
             # A capture that failed (the sim briefly unreachable) costs this tick, not the
