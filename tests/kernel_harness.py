@@ -28,6 +28,14 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+async def next_tick(ticks, after: int, timeout: float = 30) -> int:
+    """The stamp of the next ``clock`` tick later than ``after`` from the subscription ``ticks``
+    (a lockstep tick is published again while its barrier waits: each stamp counts once)."""
+    while (stamp := (await ticks.next(timeout=timeout)).stamp_ns) <= after:
+        pass
+    return stamp
+
+
 def endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 

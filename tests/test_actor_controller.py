@@ -17,6 +17,7 @@ from tests.kernel_harness import (
     client_context,
     free_port,
     group_process,
+    next_tick,
     router,
     spawn,
     write_config,
@@ -43,15 +44,19 @@ seed = {seed}
 SAFE_Z = 0.75
 
 
-async def _execute(ctx, path) -> msgs.MotionResult:
-    goal = await ctx.start_goal(
+async def _start_execute(ctx, path):
+    """The ``controller/execute`` goal of ``path``, started."""
+    return await ctx.start_goal(
         "controller",
         "execute",
         msgs.ExecuteRequest(path=path_to_msgs(path), label="test"),
         result_type=msgs.MotionResult,
         progress_type=msgs.MotionProgress,
     )
-    return await goal.result(timeout=120)
+
+
+async def _execute(ctx, path) -> msgs.MotionResult:
+    return await (await _start_execute(ctx, path)).result(timeout=120)
 
 
 async def _plan(ctx, index: int):
@@ -105,13 +110,7 @@ async def test_cancelling_a_goal_stops_the_arm(tmp_path):
                 states = ctx.subscribe("robot/state", msgs.RobotState)
                 await ctx.wait_for_actors(["sim", "controller"], timeout=60)
                 path = await _plan(ctx, 0)
-                goal = await ctx.start_goal(
-                    "controller",
-                    "execute",
-                    msgs.ExecuteRequest(path=path_to_msgs(path)),
-                    result_type=msgs.MotionResult,
-                    progress_type=msgs.MotionProgress,
-                )
+                goal = await _start_execute(ctx, path)
                 async for progress in goal.progress():
                     if progress.progress > 0.2:
                         break
@@ -159,28 +158,18 @@ async def test_idle_ticks_stand_by_and_a_goal_goes_at_once(tmp_path):
                 # A goal in the middle of a stand-by starts at once, and a motion's ticks are
                 # not paced: each comes long before the next idle tick would be due.
                 path = await _plan(ctx, 0)
-                last = max(idle | _stamps(ticks))
-                while (tick := await ticks.next(timeout=30)).stamp_ns <= last:
-                    pass  # an idle tick published again while its barrier waits
-                last = tick.stamp_ns
+                last = await next_tick(ticks, max(idle | _stamps(ticks)))
                 await asyncio.sleep(0.5)
                 loop = asyncio.get_running_loop()
                 start = loop.time()
-                goal = await ctx.start_goal(
-                    "controller",
-                    "execute",
-                    msgs.ExecuteRequest(path=path_to_msgs(path)),
-                    result_type=msgs.MotionResult,
-                    progress_type=msgs.MotionProgress,
-                )
-                while (tick := await ticks.next(timeout=30)).stamp_ns <= last:
-                    pass
+                goal = await _start_execute(ctx, path)
+                first_moved = await next_tick(ticks, last)
                 started = loop.time() - start
                 result = await goal.result(timeout=120)
                 wall = loop.time() - start
                 assert result.status == "succeeded", result.reason
                 assert started < IDLE_GAP_S - 1.0, f"the next tick came after {started:.1f} s"
-                moved = len(_stamps(ticks) | {tick.stamp_ns})
+                moved = len(_stamps(ticks) | {first_moved})
                 assert moved >= 10, f"the drawer's push took {moved} ticks"
                 assert wall < moved * IDLE_GAP_S / 4, (
                     f"{moved} ticks of motion took {wall:.1f} s: paced like idle ticks"

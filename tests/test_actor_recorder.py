@@ -13,6 +13,7 @@ from tests.kernel_harness import (
     client_context,
     free_port,
     group_process,
+    next_tick,
     router,
     spawn,
     write_config,
@@ -45,15 +46,6 @@ STEP = 0.01
 GRIPPER = 0.05
 
 
-async def _next_tick(ticks, seen: list[int]) -> int:
-    """The next tick's stamp, each once (a tick is published again while its barrier waits)."""
-    while True:
-        stamp = (await ticks.next(timeout=30)).stamp_ns
-        if not seen or stamp > seen[-1]:
-            seen.append(stamp)
-            return stamp
-
-
 async def _sampled(acks, stamp: int) -> None:
     while (await acks.next(timeout=30)).stamp_ns < stamp:
         pass
@@ -74,20 +66,21 @@ async def test_a_scripted_lockstep_run_is_recorded_aligned(tmp_path):
         with spawn(group_process(cfg, "world")), spawn(group_process(cfg, "rec")):
             async with client_context(port, ns) as ctx:
                 ticks = ctx.subscribe("clock", msgs.ClockTick, queue=64)
-                seen: list[int] = []
+                tick = -1
                 acks = ctx.subscribe("recorder/sampled", msgs.ClockTick, queue=64)
                 states = ctx.subscribe("robot/state", msgs.RobotState)
                 await ctx.wait_for_actors(["sim", "recorder"], timeout=60)
                 seq = 0
                 for _ in range(2):
                     seq += 1
-                    ctx.publish("robot/command", _twist_zero(await _next_tick(ticks, seen), seq))
+                    tick = await next_tick(ticks, tick)
+                    ctx.publish("robot/command", _twist_zero(tick, seq))
                 begin = BeginEpisode(task="drawer_closing", instruction="close the drawer", seed=0)
                 await ctx.call("recorder", "begin", begin, RecorderStatus, timeout=10)
                 start = states.latest()
                 p0 = np.array(start.ee_position)
                 for k in range(12):
-                    tick = await _next_tick(ticks, seen)
+                    tick = await next_tick(ticks, tick)
                     if k > 0:
                         await _sampled(acks, tick)
                     if k == 5:
@@ -114,7 +107,7 @@ async def test_a_scripted_lockstep_run_is_recorded_aligned(tmp_path):
                 assert kept.kept and kept.episode_index == 0 and kept.frames >= 11
                 await ctx.call("recorder", "begin", begin, RecorderStatus, timeout=10)
                 for _ in range(3):
-                    tick = await _next_tick(ticks, seen)
+                    tick = await next_tick(ticks, tick)
                     await _sampled(acks, tick)
                     seq += 1
                     ctx.publish("robot/command", _twist_zero(tick, seq))

@@ -13,6 +13,7 @@ from tests.kernel_harness import (
     client_context,
     free_port,
     group_process,
+    next_tick,
     router,
     spawn,
     write_config,
@@ -59,12 +60,8 @@ async def test_the_period_waits_for_an_active_acknowledging_key_only(tmp_path):
                 last = -1
 
                 async def tick() -> tuple[int, float]:
-                    # A tick is published again while its barrier waits: take each stamp once.
                     nonlocal seq, last
-                    stamp = last
-                    while stamp <= last:
-                        stamp = (await ticks.next(timeout=30)).stamp_ns
-                    last = stamp
+                    stamp = last = await next_tick(ticks, last)
                     seq += 1
                     ctx.publish("robot/command", hold(stamp, seq))
                     return stamp, time.monotonic()
