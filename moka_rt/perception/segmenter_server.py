@@ -27,9 +27,9 @@ from collections.abc import Callable, Mapping
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
-import cv2
 import numpy as np
 
+from moka_rt.perception.annotate import mask_box
 from moka_rt.perception.errors import PerceptionError
 from moka_rt.perception.png import decode_png, encode_png
 from moka_rt.perception.segmenter import SegmentMask
@@ -175,10 +175,9 @@ def _mask_entry(name: str, value: SegmentMask | np.ndarray) -> dict[str, object]
     mask = np.asarray(entry.mask) != 0
     if not mask.any():
         return {"name": name, "score": 0.0}
-    x, y, w, h = cv2.boundingRect(mask.view(np.uint8))
     return {
         "name": name,
         "score": float(entry.score),
         "mask": base64.b64encode(encode_png(mask)).decode("ascii"),
-        "box": [x, y, x + w, y + h],
+        "box": list(mask_box(mask)),
     }
