@@ -24,6 +24,7 @@ in configs without the controller.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 
 import msgspec
@@ -84,11 +85,11 @@ class PolicyActor(Actor[PolicyActorConfig]):
         self.period_s = self.config.period_ms / 1000
         cfg = self.config
         self.rules = StoppingRules(
-            cfg.demonstration_factor,
-            cfg.still_s,
-            cfg.still_distance_m,
-            cfg.still_angle_rad,
-            cfg.still_gripper_m,
+            demonstration_factor=cfg.demonstration_factor,
+            still_s=cfg.still_s,
+            still_distance_m=cfg.still_distance_m,
+            still_angle_rad=cfg.still_angle_rad,
+            still_gripper_m=cfg.still_gripper_m,
         )
         self.states = self.ctx.subscribe("robot/state", msgs.RobotState)
         self.acting: PolicyRun | None = None
@@ -283,11 +284,8 @@ class PolicyActor(Actor[PolicyActorConfig]):
             if remaining <= 0:
                 self.ctx.count("stale_states")
                 return state
-            try:
-                async with asyncio.timeout(remaining):
-                    await self.states.wait()
-            except TimeoutError:
-                pass
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self.states.wait(), remaining)
             state = self.states.latest()
         return state
 
