@@ -16,8 +16,9 @@ FAST_PARAMS = (
     if hasattr(cv2, "IMWRITE_PNG_FILTER")
     else []
 )
-"""No row filter (where OpenCV can say so): on a 640x480 marks image 2.7 ms instead of 8.6
-(libpng's adaptive filtering tries five filters per row) and no larger at zlib level 1."""
+"""No row filter (where OpenCV can say so): a 640x480 marks image encodes in 2.5 ms instead of
+6.0 (libpng's adaptive filtering tries five filters per row; ``bench_episode_work.py``) and is
+no larger at zlib level 1."""
 
 
 def encode_png(image: np.ndarray, *, compression: int = 1) -> bytes:

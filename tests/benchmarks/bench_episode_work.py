@@ -19,9 +19,9 @@ sees the same load:
    trip;
 2. the CPU time of every process per request, physics idle (background subtracted): unlike
    wall times on a shared machine, these hardly depend on the load;
-3. in this process: the marks computation and its PNG encoding on the last frame, the msgpack
-   coding of the frame and of the reply, and the top camera's render (RGB + depth, +
-   segmentation).
+3. in this process: the marks computation and its PNG encoding on the last frame (also with
+   libpng's row filters, as before), the msgpack coding of the frame and of the reply, and the
+   top camera's render (RGB + depth, + segmentation).
 
 A tree without a field of a request (an older checkout) ignores it: its ``segment=names``
 capture is a plain RGB-D capture, its ``frame_rgb=false`` marks a full reply.
@@ -391,6 +391,8 @@ async def cpu_of_runtime(rt: Runtime, runs: int) -> None:
 
 def local_figures(reply: msgs.MarksReply, subtask: msgs.PlannedSubtask, runs: int) -> None:
     """The marks computation and the message coding of ``reply`` in this process."""
+    import cv2
+
     from moka_rt.perception.annotate import annotate_subtask
     from moka_rt.perception.png import encode_png
 
@@ -406,6 +408,10 @@ def local_figures(reply: msgs.MarksReply, subtask: msgs.PlannedSubtask, runs: in
         start = time.perf_counter()
         encode_png(annotated.rgb)
         local.add("  of which PNG encode", "wall", _ms(start))
+        bgr = cv2.cvtColor(annotated.rgb, cv2.COLOR_RGB2BGR)
+        start = time.perf_counter()
+        cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        local.add("  PNG encode with libpng's row filters (before)", "wall", _ms(start))
         start = time.perf_counter()
         msgs.decode(msgs.encode(reply.frame), msgs.CameraFrame)
         local.add(
