@@ -54,7 +54,8 @@ class ControllerConfig(msgspec.Struct, forbid_unknown_fields=True, kw_only=True)
     """In lockstep, a tick with no motion to follow comes at most this many times faster than
     real time (0: as fast as the CPU allows, as a motion's ticks do). The world then stands by
     while the runtime perceives and plans, instead of spending the CPU on physics that holds the
-    arm still; a goal arriving ends the wait at once."""
+    arm still; a goal arriving ends the wait at once. Keep the gap (period / speed) below the
+    sim's ``barrier_timeout_s``, or the world steps on without the command."""
 
 
 @dataclass
